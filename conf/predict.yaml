@@ -11,6 +11,7 @@ device: cpu             # cpu | cuda | cuda:N | auto
 window_ms: null         # T; null: the checkpoint's data config
 stride_ms: null         # null: the checkpoint's (default T); < T gives overlapping windows
 n_max: null             # graph nodes per window; null: the checkpoint's
+subsample: null         # which n_max events of a fuller window: recent | uniform; null: the checkpoint's
 batch_size: 8           # windows per forward pass
 rule: latest            # which window labels an event: latest | mean (docs/predict.md)
 chunk_size: 250000      # events read per HDF5 slice (bounded memory); 0: read whole

@@ -1,12 +1,13 @@
 # Primary config of `python train.py` (see docs/training.md).
-#   python train.py                                   # GMNN on the synthetic default (~10 min on 2 CPU cores)
+#   python train.py                                   # GMNN on the synthetic default, object vs background (~7 min on 2 CPU cores)
+#   python train.py data=synthetic                    # the same data with the 16 ESD classes
 #   python train.py model=pointmixer trainer=cpu      # another variant
 #   python train.py model=gmnn data=esd data.root=/path/to/ESD experiment=paper
 #   python train.py -m model=gmnn,pointmixer,gtnn     # multirun, one folder per variant
 # _self_ comes before experiment so that an experiment (`# @package _global_`) can
 # override the keys set in this file (optimizer, scheduler, ...).
 defaults:
-  - data: synthetic
+  - data: synthetic_agnostic   # the synthetic default, object vs background (conf/data/)
   - model: gmnn
   - trainer: default
   - logger: csv

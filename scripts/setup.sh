@@ -2,7 +2,7 @@
 # Set up gmnn on a fresh machine with only Python and the package registries:
 # a virtual environment in .venv with the locked dependencies and gmnn installed editable.
 #
-#   bash scripts/setup.sh                 # core dependencies
+#   bash scripts/setup.sh                 # dependencies, test tools, TensorBoard/MLflow loggers
 #   bash scripts/setup.sh --with-cluster  # + torch-cluster (compiled once, ~13 min on 2 cores, then cached)
 #
 # Environment: PYTHON (default python3), GMNN_VENV (default .venv),
@@ -29,7 +29,7 @@ fi
 PY="$VENV/bin/python"
 "$PY" -m pip install -q --upgrade pip setuptools wheel
 echo "setup: installing locked dependencies from $LOCK"
-"$PY" -m pip install -q -c "$LOCK" -e ".[test]"
+"$PY" -m pip install -q -c "$LOCK" -e ".[test,loggers]"
 
 if [ "$with_cluster" = 1 ]; then
   # pip's own cache does not know which torch a wheel was built against, and a

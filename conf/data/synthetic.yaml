@@ -14,6 +14,7 @@ window_ms: 100            # T
 stride_ms: null           # null = T (no overlap); < T gives overlapping windows
 n_max: 2048               # most recent events kept per window (paper: 10000; see conf/data/esd.yaml)
 min_events: 100           # windows with fewer events are skipped (and counted)
+subsample: recent         # which n_max events of a fuller window: recent (paper) | uniform (evenly spaced over T)
 use_polarity: false       # true: node feature x = polarity (+-1), in_channels 1; false: no x, in_channels 0
 val_fraction: 0.25        # share of ESD-1 sequences held out (val = test_known)
 seed: 0

@@ -4,6 +4,7 @@ max_batches: null          # evaluate only the first N batches of each split (qu
 boundary_px: 2.0           # an FP is "on a boundary" within this distance (px) of a GT object edge
 device: auto               # auto = cuda when available
 paper_reference: true      # show the paper's published numbers beside ours (labelled)
+chance_reference: true     # also score "all background" on the same splits (gmnn.evaluation.reference)
 matching:                  # none: class ids as they are; hungarian: per window, predicted object labels
   known: none              #   matched one-to-one to the ground-truth objects first (unknown objects were
   unknown: hungarian       #   never seen in training, so their class ids cannot be predicted)

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from gmnn.atomic import atomic_output
-from gmnn.data.graphs import conditions_as_text, kept_range, window_bounds
+from gmnn.data.graphs import check_subsample, conditions_as_text, kept_indices, window_bounds
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,7 @@ class WindowSettings:
     stride_us: int = 100_000
     n_max: int = 10_000
     min_events: int = 100
+    subsample: str = "recent"
 
     def __post_init__(self):
         for name in ("window_us", "stride_us", "n_max"):
@@ -62,6 +63,7 @@ class WindowSettings:
             raise ValueError(f"window_us: must be below 2**31 µs (cached times are int32), got {self.window_us}")
         if isinstance(self.min_events, bool) or int(self.min_events) != self.min_events or self.min_events < 0:
             raise ValueError(f"min_events: expected an integer >= 0, got {self.min_events!r}")
+        check_subsample(self.subsample)
 
 
 def fingerprint(path) -> List[Any]:
@@ -103,9 +105,9 @@ def window_stream(stream, settings: WindowSettings) -> Dict[str, Any]:
     counts = b[:, 3] - b[:, 2]
     keep = counts >= max(int(settings.min_events), 1)
     b_kept = b[keep]
-    slices = [kept_range(i0, i1, settings.n_max) for _s, _e, i0, i1 in b_kept]
-    sizes = np.array([hi - lo for lo, hi in slices], dtype=np.int64)
-    idx = np.concatenate([np.arange(lo, hi) for lo, hi in slices]) if slices else np.zeros(0, np.int64)
+    kept = [kept_indices(i0, i1, settings.n_max, settings.subsample) for _s, _e, i0, i1 in b_kept]
+    sizes = np.array([k.size for k in kept], dtype=np.int64)
+    idx = np.concatenate(kept) if kept else np.zeros(0, np.int64)
     t_rel = ev["t"][idx] - np.repeat(b_kept[:, 0], sizes)
     return {
         "x": ev["x"][idx].astype(np.int16),

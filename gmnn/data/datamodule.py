@@ -185,6 +185,7 @@ class EventDataModule(L.LightningDataModule):
         stride_ms: Optional[float] = None,
         n_max: int = 10000,
         min_events: int = 100,
+        subsample: str = "recent",
         use_polarity: bool = False,
         val_fraction: float = 0.2,
         seed: int = 0,
@@ -217,7 +218,10 @@ class EventDataModule(L.LightningDataModule):
             raise ValueError(f"data.window_ms: expected > 0, got {window_ms}")
         if self.stride_us <= 0:
             raise ValueError(f"data.stride_ms: expected > 0 (or null for stride = window), got {stride_ms}")
-        self.settings = window_cache.WindowSettings(self.window_us, self.stride_us, int(n_max), int(min_events))
+        try:
+            self.settings = window_cache.WindowSettings(self.window_us, self.stride_us, int(n_max), int(min_events), str(subsample))
+        except ValueError as exc:
+            raise ValueError(f"data.{exc}") from None
         self.use_polarity = bool(use_polarity)
         if not 0.0 <= float(val_fraction) < 1.0:
             raise ValueError(f"data.val_fraction: expected 0 <= f < 1, got {val_fraction}")

@@ -2,10 +2,16 @@
 
 A window is the half-open interval ``[start, start + T)`` of timestamps. Windows start
 at the first event of the stream and follow each other every ``stride`` µs
-(``stride < T`` gives overlapping windows). Of the events in a window only the most
-recent ``n_max`` are kept (the paper's N_max), so a window is fully described by
+(``stride < T`` gives overlapping windows). A window is described by
 ``(start, end, i0, i1)``: its time bounds and the index range of *all* its events in
-the time-sorted stream; the kept events are ``[max(i0, i1 - n_max), i1)``.
+the time-sorted stream. Of a window with more than ``n_max`` events, ``n_max`` become
+graph nodes (:func:`kept_indices`), chosen by the ``subsample`` rule:
+
+* ``"recent"`` (the paper's N_max): the most recent ``n_max``, ``[i1 - n_max, i1)``;
+* ``"uniform"``: ``n_max`` events evenly spaced in time order over the whole window
+  (every (i1 - i0) / n_max-th event). The graph then shows the objects' full outline
+  over T at a lower event density instead of the last few milliseconds, which is what a
+  small ``n_max`` needs (the CPU-sized synthetic default, docs/data.md).
 
 A graph is a :class:`torch_geometric.data.Data` with
 
@@ -82,11 +88,27 @@ def window_bounds(t_us, window_us: int, stride_us: Optional[int] = None) -> np.n
     return np.stack([start, end, i0, i1], axis=1).astype(np.int64)
 
 
-def kept_range(i0: int, i1: int, n_max: Optional[int]) -> Tuple[int, int]:
-    """Index range of the events kept from window ``[i0, i1)``: the most recent ``n_max``."""
-    if n_max is None:
-        return int(i0), int(i1)
-    return max(int(i0), int(i1) - int(n_max)), int(i1)
+SUBSAMPLE_RULES = ("recent", "uniform")
+
+
+def check_subsample(rule: str) -> str:
+    if rule not in SUBSAMPLE_RULES:
+        raise ValueError(f"subsample: expected one of {list(SUBSAMPLE_RULES)}, got {rule!r}")
+    return rule
+
+
+def kept_indices(i0: int, i1: int, n_max: Optional[int], subsample: str = "recent") -> np.ndarray:
+    """Sorted stream indices of the events of window ``[i0, i1)`` that become graph nodes
+    (see the module docstring for the ``subsample`` rules)."""
+    i0, i1 = int(i0), int(i1)
+    n = i1 - i0
+    if n_max is None or n <= int(n_max):
+        return np.arange(i0, i1, dtype=np.int64)
+    if check_subsample(subsample) == "recent":
+        return np.arange(i1 - int(n_max), i1, dtype=np.int64)
+    # floor(j * n / n_max) for j < n_max: strictly increasing because n > n_max, and the
+    # last pick is the window's latest event so both rules end at the same event
+    return i0 + n - 1 - (np.arange(int(n_max) - 1, -1, -1, dtype=np.int64) * n) // int(n_max)
 
 
 def conditions_as_text(conditions: Optional[Mapping[str, Any]]) -> Dict[str, str]:
@@ -180,9 +202,11 @@ def events_to_graph(
     n_max: Optional[int] = 10000,
     use_polarity: bool = False,
     meta: Optional[Mapping[str, Any]] = None,
+    subsample: str = "recent",
 ) -> Data:
     """The graph of one window: ``events`` (:data:`EVENT_DTYPE`, all inside
-    ``[t_start_us, t_start_us + window_us)``) trimmed to the most recent ``n_max``.
+    ``[t_start_us, t_start_us + window_us)``) trimmed to ``n_max`` by the ``subsample``
+    rule (:func:`kept_indices`).
 
     Unsorted input is sorted by time (stably) first. ``num_events_total`` records the
     count before trimming. See the module docstring for the attributes.
@@ -195,8 +219,7 @@ def events_to_graph(
     if t.size > 1 and bool((t[1:] < t[:-1]).any()):
         events = events[np.argsort(t, kind="stable")]
     total = int(events.shape[0])
-    lo, hi = kept_range(0, total, n_max)
-    ev = events[lo:hi]
+    ev = events[kept_indices(0, total, n_max, subsample)]
     meta = dict(meta or {})
     meta.setdefault("window_start_us", int(t_start_us))
     meta["num_events_total"] = total
@@ -213,6 +236,7 @@ def stream_to_graphs(
     n_max: Optional[int] = 10000,
     min_events: int = 0,
     use_polarity: bool = False,
+    subsample: str = "recent",
 ):
     """All graphs of an :class:`~gmnn.data.events.EventStream` (an in-memory helper for
     notebooks and tests; the data module goes through the cache instead).
@@ -233,7 +257,7 @@ def stream_to_graphs(
             skipped += 1
             continue
         graphs.append(
-            events_to_graph(ev[i0:i1], stream.sensor_size, int(start), window_us, n_max, use_polarity, meta)
+            events_to_graph(ev[i0:i1], stream.sensor_size, int(start), window_us, n_max, use_polarity, meta, subsample)
         )
     return graphs, skipped
 

@@ -33,6 +33,8 @@ DEFAULT_REPORT = {
     "boundary_px": 2.0,
     "device": "auto",
     "paper_reference": True,
+    # also score an all-background predictor on the same splits (gmnn.evaluation.reference)
+    "chance_reference": True,
     # unknown objects were never seen in training, so their class ids cannot be predicted:
     # their predicted object labels are matched to the window's objects (gmnn.metrics)
     "matching": {"known": "none", "unknown": "hungarian"},
@@ -53,6 +55,7 @@ class RunResult:
     splits: Dict[str, Dict[str, Any]] = field(default_factory=dict)  # split -> overall / conditions
     timing: Optional[Dict[str, Any]] = None
     samples: List[Dict[str, Any]] = field(default_factory=list)  # a few windows for plots
+    reference: bool = False  # the chance reference, not a trained model
 
 
 def merge_report_cfg(cfg: Optional[Mapping[str, Any]]) -> Dict[str, Any]:
@@ -386,9 +389,28 @@ def evaluate_checkpoints(
             )
         log.info("evaluating %s (%s)", name, path)
         results.append(evaluate_model(model, dm, name=name, variant=info["variant"], checkpoint=str(path), num_classes=int(info["num_classes"]), report_cfg=rc))
+    if rc["chance_reference"]:
+        results += chance_references(results, [shared_dm] if shared_dm is not None else list(dm_cache.values()), rc)
     out = Path(str(out_dir)) if out_dir is not None else default_out_dir(paths)
     files = write_report(results, out, paper_reference=bool(rc["paper_reference"]), plots=bool(rc["plots"]["enabled"]))
     return {"files": files, "summary": summarize(results), "results": results}
+
+
+def chance_references(results: Sequence[RunResult], datamodules: Sequence[Any], rc: Mapping[str, Any]) -> List[RunResult]:
+    """One all-background :class:`RunResult` per data module the models were scored on
+    (several only when checkpoints came with different data configs)."""
+    from gmnn.evaluation.reference import REFERENCE_NAME, REFERENCE_VARIANT, ConstantPredictor
+
+    cfg = {**rc, "timing": {**rc["timing"], "enabled": False}, "plots": {**rc["plots"], "enabled": False}}
+    out = []
+    for i, dm in enumerate(datamodules):
+        c = int(getattr(dm, "num_classes", None) or results[0].num_classes)
+        name = REFERENCE_NAME if len(datamodules) == 1 else f"{REFERENCE_NAME} {i + 1}"
+        ref = evaluate_model(ConstantPredictor(c), dm, name=name, variant=REFERENCE_VARIANT, checkpoint=None,
+                             num_classes=c, report_cfg=cfg)
+        ref.reference = True
+        out.append(ref)
+    return out
 
 
 def evaluate(cfg) -> Dict[str, Any]:
@@ -418,6 +440,7 @@ __all__ = [
     "evaluate_checkpoints",
     "evaluate_model",
     "evaluate_split",
+    "chance_references",
     "resolve_checkpoints",
     "graph_conditions",
     "merge_report_cfg",

@@ -156,7 +156,13 @@ def _natural(v: str):
         return (1, 0.0, v)
 
 
+def _models(results):
+    """The trained models' results, without the chance reference."""
+    return [r for r in results if not getattr(r, "reference", False)]
+
+
 def table_size(results, paper: bool):
+    results = _models(results)
     rows = [[r.name, f"{r.num_parameters:,}", millions(r.num_parameters), "ours"] for r in results]
     csv_rows = [[r.name, r.variant, r.num_parameters, "ours"] for r in results]
     if paper:
@@ -193,6 +199,7 @@ def table_timing(results, paper: bool):
 
 
 def table_boundary(results):
+    results = _models(results)
     rows, csv_rows = [], []
     for r in results:
         for s, d in r.splits.items():
@@ -204,6 +211,7 @@ def table_boundary(results):
 
 
 def table_classes(results):
+    results = _models(results)
     cols = [(r, s) for r in results for s in r.splits]
     n = max((len(r.splits[s]["overall"]["iou"]) for r, s in cols), default=0)
     rows, csv_rows = [], []
@@ -254,7 +262,7 @@ def write_report(results, out_dir, paper_reference: bool = True, plots: bool = T
     put("per_class", "per_class_iou.csv", tcc)
     data = [
         {"name": r.name, "variant": r.variant, "checkpoint": r.checkpoint, "num_parameters": r.num_parameters,
-         "num_classes": r.num_classes, "splits": r.splits, "timing": r.timing}
+         "num_classes": r.num_classes, "splits": r.splits, "timing": r.timing, "reference": r.reference}
         for r in results
     ]
     put("json", "metrics.json", json.dumps(_nan_to_none(data), indent=2))
@@ -263,10 +271,13 @@ def write_report(results, out_dir, paper_reference: bool = True, plots: bool = T
     if plots:
         from gmnn.evaluation.plots import write_plots
 
-        images = write_plots(results, out / "plots")
+        images = write_plots(_models(results), out / "plots")
         files.update({f"plot:{Path(p).stem}": p for p in images})
 
-    run_rows = [[r.name, r.variant, f"{r.num_parameters:,}", f"`{r.checkpoint}`" if r.checkpoint else "–"] for r in results]
+    run_rows = [[r.name, r.variant, f"{r.num_parameters:,}", f"`{r.checkpoint}`" if r.checkpoint else "–"] for r in _models(results)]
+    chance = (" The row *all background (reference)* scores a predictor that labels every event background on "
+              "the same events: what no learning gets (OA = the background share, Acc = 0)."
+              if len(_models(results)) < len(results) else "")
     ref = " Rows marked *(paper)* are the numbers published by Kachole et al. (CVPRW 2023) on ESD, for reference; they were not measured here." if paper_reference else ""
     md = [
         "# Evaluation report",
@@ -276,7 +287,7 @@ def write_report(results, out_dir, paper_reference: bool = True, plots: bool = T
         "Percentages. mIoU: mean IoU over the classes present in truth or prediction; Acc: the paper's "
         "accuracy, mean over objects (window × object class) of correct / ground-truth events; OA: "
         "correct / labelled events. *Known* = validation loader (known objects), *unknown* = test loader "
-        f"(unknown objects).{match_note}{ref}",
+        f"(unknown objects).{match_note}{chance}{ref}",
         "",
         "## Known and unknown objects (Table II)",
         "",

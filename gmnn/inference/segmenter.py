@@ -81,6 +81,8 @@ class Segmenter:
             ``x`` when ``use_polarity``, ``batch``) to logits [N, num_classes].
         num_classes: classes of the logits.
         window_us, stride_us, n_max: windows as in training (stride default = window).
+        subsample: which ``n_max`` events of a fuller window become nodes, as in training
+            ("recent" or "uniform", :func:`gmnn.data.graphs.kept_indices`).
         use_polarity: give the model ``x`` = polarity ±1.
         sensor_size: (W, H) the model was trained on; recordings of another size are refused
             unless ``rescale`` (then positions are normalised by the recording's own size).
@@ -96,11 +98,12 @@ class Segmenter:
                  stride_us: Optional[int] = None, n_max: Optional[int] = DEFAULT_N_MAX, use_polarity: bool = False,
                  sensor_size: Optional[Tuple[int, int]] = DAVIS346, device="cpu", batch_size: int = 8,
                  rule: str = "latest", rescale: bool = False, class_names: Optional[Dict[int, str]] = None,
-                 info: Optional[Dict[str, Any]] = None):
+                 info: Optional[Dict[str, Any]] = None, subsample: str = "recent"):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.num_classes = int(num_classes)
         self.window_us, self.stride_us, self.n_max = int(window_us), stride_us, n_max
+        self.subsample = subsample
         self.use_polarity = bool(use_polarity)
         self.sensor_size = None if sensor_size is None else (int(sensor_size[0]), int(sensor_size[1]))
         self.batch_size, self.rule, self.rescale = batch_size, rule, bool(rescale)
@@ -117,10 +120,10 @@ class Segmenter:
     @classmethod
     def from_checkpoint(cls, path, device="cpu", window_ms: Optional[float] = None, stride_ms: Optional[float] = None,
                         n_max: Optional[int] = None, batch_size: int = 8, rule: str = "latest", rescale: bool = False,
-                        expected_variant: Optional[str] = None) -> "Segmenter":
-        """Load a checkpoint written by training. Window, stride, ``n_max`` and polarity default
-        to the checkpoint's data config (else 100 ms, no overlap, 10000, the model's
-        ``in_channels``); the arguments override them."""
+                        expected_variant: Optional[str] = None, subsample: Optional[str] = None) -> "Segmenter":
+        """Load a checkpoint written by training. Window, stride, ``n_max``, ``subsample`` and
+        polarity default to the checkpoint's data config (else 100 ms, no overlap, 10000,
+        "recent", the model's ``in_channels``); the arguments override them."""
         from gmnn.training.checkpoint import load_model
         from gmnn.viz.colors import class_names
 
@@ -135,19 +138,21 @@ class Segmenter:
         stride_us = None if stride is None else _ms_to_us("stride_ms", stride)
         if n_max is None:
             n_max = dc.get("n_max", DEFAULT_N_MAX)
+        if subsample is None:
+            subsample = dc.get("subsample") or "recent"
         in_ch = getattr(model, "in_channels", None)
         use_polarity = bool(in_ch) if in_ch is not None else bool(dc.get("use_polarity", False))
         names = class_names(int(num_classes), dc)
         return cls(model, int(num_classes), window_us=window_us, stride_us=stride_us, n_max=n_max,
                    use_polarity=use_polarity, sensor_size=training_sensor_size(dc), device=dev,
                    batch_size=batch_size, rule=rule, rescale=rescale, class_names=names,
-                   info={k: v for k, v in info.items() if k != "hyper_parameters"})
+                   info={k: v for k, v in info.items() if k != "hyper_parameters"}, subsample=subsample)
 
     # -- configuration --------------------------------------------------------------------
     def settings(self) -> Dict[str, Any]:
         """The prediction settings, as stored in output files."""
         return {"window_us": self.window_us, "stride_us": self.stride_us or self.window_us, "n_max": self.n_max,
-                "rule": self.rule, "use_polarity": self.use_polarity, "num_classes": self.num_classes,
+                "subsample": self.subsample, "rule": self.rule, "use_polarity": self.use_polarity, "num_classes": self.num_classes,
                 "batch_size": self.batch_size, "device": str(self.device), "rescale": self.rescale,
                 "trained_sensor_size": list(self.sensor_size) if self.sensor_size else None,
                 "fallback": "nearest graph node in (x, y) of the latest window containing the event"}
@@ -169,7 +174,7 @@ class Segmenter:
         """A fresh :class:`StreamEngine` for a stream from a sensor of ``sensor_size``."""
         size = self.graph_sensor_size(sensor_size)
         return StreamEngine(lambda jobs: self.infer_windows(jobs, size), self.num_classes, self.window_us,
-                            self.stride_us, self.n_max, self.batch_size, self.rule, keep_probs)
+                            self.stride_us, self.n_max, self.batch_size, self.rule, keep_probs, self.subsample)
 
     # -- the model ------------------------------------------------------------------------
     @torch.inference_mode()

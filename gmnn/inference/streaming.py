@@ -2,8 +2,8 @@
 
 Windows are those of :func:`gmnn.data.graphs.window_bounds`: they start at the first
 event and follow every ``stride`` µs, each covering ``[start, start + T)``, and of
-each window only the most recent ``n_max`` events become graph nodes (as in
-training). The engine finds them incrementally, so a stream of any length is
+each window ``n_max`` events become graph nodes by the ``subsample`` rule of training
+(:func:`gmnn.data.graphs.kept_indices`: the most recent, or evenly spaced). The engine finds them incrementally, so a stream of any length is
 processed with memory bounded by about ``T + (batch_size - 1) * stride`` of events
 plus one packet.
 
@@ -14,7 +14,7 @@ held the event, and the label is their argmax (``window`` then names the latest 
 those windows). With ``stride == T`` (no overlap) both rules give the same result.
 
 **Events no graph held** (dropped by ``n_max`` in every window that contains them --
-the oldest events of a busy window): they take the label, score and probabilities of
+the oldest events of a busy window, or those between the picks of ``"uniform"``): they take the label, score and probabilities of
 the nearest node in pixel space ``(x, y)`` of the *latest* window containing them
 (one k-d tree query per window), and are flagged ``kept = False``.
 
@@ -36,6 +36,7 @@ import numpy as np
 
 from gmnn.data.events import EVENT_DTYPE, UNLABELLED, EventStream, empty_events
 from gmnn.data.formats import FIELD_ALIASES
+from gmnn.data.graphs import check_subsample, kept_indices
 
 RULES = ("latest", "mean")
 WINDOW_FIELDS = ("index", "start_us", "end_us", "first_event", "end_event", "first_kept")
@@ -149,20 +150,23 @@ class StreamEngine:
         num_classes: width of the probabilities.
         window_us, stride_us: T and the stride (default T; must not exceed T, so that
             every event lies in a window).
-        n_max: graph nodes per window (the most recent events); None keeps all.
+        n_max: graph nodes per window; None keeps all.
+        subsample: which ``n_max`` events of a fuller window: "recent" or "uniform".
         batch_size: windows per ``infer`` call.
         rule: "latest" or "mean" (module docstring).
         keep_probs: also return the class probabilities of every event.
     """
 
     def __init__(self, infer: InferFn, num_classes: int, window_us: int, stride_us: Optional[int] = None,
-                 n_max: Optional[int] = 10000, batch_size: int = 8, rule: str = "latest", keep_probs: bool = False):
+                 n_max: Optional[int] = 10000, batch_size: int = 8, rule: str = "latest", keep_probs: bool = False,
+                 subsample: str = "recent"):
         self.window_us = _positive("window_us", window_us)
         self.stride_us = self.window_us if stride_us is None else _positive("stride_us", stride_us)
         if self.stride_us > self.window_us:
             raise ValueError(f"stride_us: {self.stride_us} exceeds window_us {self.window_us}; events between windows "
                              "would get no label (use a stride <= the window)")
         self.n_max = _positive("n_max", n_max, allow_none=True)
+        self.subsample = check_subsample(subsample)
         self.batch_size = _positive("batch_size", batch_size)
         if rule not in RULES:
             raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
@@ -271,42 +275,45 @@ class StreamEngine:
         t = self._buf["t"]
         i0 = np.searchsorted(t, starts, side="left")
         i1 = np.searchsorted(t, starts + self.window_us, side="left")
-        lo = i0 if self.n_max is None else np.maximum(i0, i1 - self.n_max)
-        jobs = [(self._buf[a:b], int(s)) for a, b, s in zip(lo, i1, starts) if b > a]
+        kept = [kept_indices(a, b, self.n_max, self.subsample) for a, b in zip(i0, i1)]
+        jobs = [(self._buf[idx], int(s)) for idx, s in zip(kept, starts) if idx.size]
         probs = list(self._infer(jobs)) if jobs else []
         if len(probs) != len(jobs):
             raise RuntimeError(f"infer returned {len(probs)} results for {len(jobs)} windows")
         j = 0
-        for k, s, a0, a, b in zip(ks, starts, i0, lo, i1):
-            if b > a:
+        for k, s, a0, b, idx in zip(ks, starts, i0, i1, kept):
+            if idx.size:
                 p = np.asarray(probs[j], dtype=np.float32)
                 j += 1
-                if p.shape != (b - a, self.num_classes):
+                if p.shape != (idx.size, self.num_classes):
                     raise RuntimeError(f"infer returned probabilities of shape {p.shape} for window {int(k)}; "
-                                       f"expected ({b - a}, {self.num_classes})")
-                self._apply(int(k), int(a0), int(a), int(b), p)
+                                       f"expected ({idx.size}, {self.num_classes})")
+                self._apply(int(k), int(a0), int(b), idx, p)
+            first = int(idx[0]) if idx.size else int(b)
             self._windows.append((int(k), int(s), int(s) + self.window_us, self._base + int(a0),
-                                  self._base + int(b), self._base + int(a)))
+                                  self._base + int(b), self._base + first))
         self._k = k_hi
 
-    def _apply(self, k: int, i0: int, lo: int, hi: int, p: np.ndarray):
+    def _apply(self, k: int, i0: int, i1: int, idx: np.ndarray, p: np.ndarray):
         lab = p.argmax(axis=1)
         rows = np.arange(p.shape[0])
         sc = p[rows, lab]
         if self.rule == "latest":  # windows run in order, so the last write is the latest window
-            self._label[lo:hi] = lab
-            self._score[lo:hi] = sc
+            self._label[idx] = lab
+            self._score[idx] = sc
             if self._prob is not None:
-                self._prob[lo:hi] = p
+                self._prob[idx] = p
         else:
-            self._prob[lo:hi] += p
-            self._cnt[lo:hi] += 1
-        self._win[lo:hi] = k
-        self._kept[lo:hi] = True
-        if lo > i0:  # events of this window that are not nodes of its graph
-            d = np.flatnonzero(~self._kept[i0:lo]) + i0
+            # an event an earlier window gave a fallback (it was no node there) drops it now
+            self._prob[idx[~self._kept[idx]]] = 0.0
+            self._prob[idx] += p
+            self._cnt[idx] += 1
+        self._win[idx] = k
+        self._kept[idx] = True
+        if idx.size < i1 - i0:  # events of this window that are not nodes of its graph
+            d = np.flatnonzero(~self._kept[i0:i1]) + i0
             if d.size:
-                node = self._buf[lo:hi]
+                node = self._buf[idx]
                 kept_xy = np.stack([node["x"], node["y"]], axis=1).astype(np.float64)
                 q = self._buf[d]
                 nn = _nearest(kept_xy, np.stack([q["x"], q["y"]], axis=1).astype(np.float64))

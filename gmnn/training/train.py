@@ -151,6 +151,17 @@ def instantiate_clearly(node, what: str, **kwargs):
         raise err from cause
 
 
+def allow_mlflow_file_store(uri) -> None:
+    """MLflow 3 refuses its local file store (``file:./mlruns``, the logger's default here,
+    needing no database packages) unless ``MLFLOW_ALLOW_FILE_STORE`` is set; set it for file
+    URIs only, and only when the user has not chosen either way."""
+    uri = str(uri or "")
+    if not uri or uri.startswith("file:") or "://" not in uri:
+        import os
+
+        os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
+
+
 def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
     from hydra.utils import instantiate
 
@@ -158,10 +169,12 @@ def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
     for name, lcfg in (cfg.get("logger") or {}).items():
         if lcfg is None or "_target_" not in lcfg:
             continue
+        if str(lcfg.get("_target_", "")).endswith("MLFlowLogger"):
+            allow_mlflow_file_store(lcfg.get("tracking_uri"))
         try:
             loggers.append(instantiate(lcfg))
         except Exception as exc:
-            hint = {"tensorboard": " (pip install tensorboard)", "mlflow": " (pip install mlflow)"}.get(name, "")
+            hint = {"tensorboard": " (pip install -e '.[loggers]')", "mlflow": " (pip install -e '.[loggers]')"}.get(name, "")
             raise ValueError(f"logger.{name}: could not be built{hint}: {exc}") from exc
     return loggers
 

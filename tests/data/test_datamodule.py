@@ -302,3 +302,17 @@ def test_overlapping_stride_serves_more_windows(ready, esd_root, tmp_path):
     steps = {int(b - a) for a, b, s, t in zip(starts[:-1], starts[1:], seqs[:-1], seqs[1:]) if s == t}
     assert 50_000 in steps
     assert len(half.dataset("val")) > 1.5 * len(dm.dataset("val"))
+
+
+def test_uniform_subsample_spans_the_window_and_is_cached_apart(ready, esd_root, tmp_path):
+    dm, _ = ready
+    uni = _dm(esd_root, tmp_path / "cache", subsample="uniform")
+    uni.setup()
+    g_recent, g_uni = dm.dataset("val")[0], uni.dataset("val")[0]
+    assert g_uni.num_nodes == g_recent.num_nodes == 300
+    assert int(g_uni.num_events_total) == int(g_recent.num_events_total) > 300
+    # the most recent 300 of ~400 events start late in the window; evenly spaced ones start near its start
+    assert float(g_recent.pos[:, 2].min()) > 0.1 and float(g_uni.pos[:, 2].min()) < 0.05
+    assert float(g_uni.pos[:, 2].max()) == float(g_recent.pos[:, 2].max())  # both end at the latest event
+    with pytest.raises(ValueError, match=r"data\.subsample: expected one of"):
+        _dm(esd_root, tmp_path / "cache", subsample="first")

@@ -10,7 +10,7 @@ from gmnn.data.graphs import (
     IGNORE_INDEX,
     events_to_graph,
     in_channels,
-    kept_range,
+    kept_indices,
     select_nodes,
     stream_to_graphs,
     window_bounds,
@@ -69,7 +69,7 @@ def test_window_bounds_rejects_bad_input():
 
 def test_n_max_keeps_the_most_recent_events():
     ev = make_events(np.arange(20) % W, np.zeros(20), np.arange(20) * 10, np.ones(20), np.arange(20))
-    assert kept_range(0, 20, 7) == (13, 20)
+    assert kept_indices(0, 20, 7).tolist() == list(range(13, 20))
     g = events_to_graph(ev, (W, H), t_start_us=0, window_us=200, n_max=7)
     assert g.num_nodes == 7
     assert g.y.tolist() == list(range(13, 20))  # labels = original indices 13..19
@@ -78,6 +78,24 @@ def test_n_max_keeps_the_most_recent_events():
     perm = np.random.default_rng(0).permutation(20)
     g2 = events_to_graph(ev[perm], (W, H), 0, 200, n_max=7)
     assert sorted(g2.y.tolist()) == list(range(13, 20))
+
+
+@pytest.mark.parametrize("n,n_max", [(20, 7), (21, 20), (1000, 3), (7, 7), (5, 7)])
+def test_uniform_subsample_spreads_over_the_whole_window(n, n_max):
+    idx = kept_indices(10, 10 + n, n_max, "uniform")
+    assert idx.size == min(n, n_max)
+    assert (np.diff(idx) > 0).all() and idx[0] >= 10 and idx[-1] == 10 + n - 1  # ends at the latest event
+    if n > n_max:  # gaps differ by at most one event: evenly spaced, not a block
+        gaps = np.diff(np.concatenate([[9], idx]))
+        assert gaps.max() - gaps.min() <= 1 and gaps.min() >= n // n_max
+    ev = make_events(np.arange(n) % W, np.zeros(n), np.arange(n) * 10, np.ones(n), np.arange(n))
+    g = events_to_graph(ev, (W, H), 0, 10 * n, n_max=n_max, subsample="uniform")
+    assert g.y.tolist() == (idx - 10).tolist() and int(g.num_events_total) == n
+
+
+def test_unknown_subsample_rule_is_refused():
+    with pytest.raises(ValueError, match=r"subsample: expected one of \['recent', 'uniform'\], got 'oldest'"):
+        kept_indices(0, 20, 7, "oldest")
 
 
 def test_graph_normalisation_and_attributes():

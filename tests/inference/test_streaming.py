@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gmnn.data.events import empty_events
-from gmnn.data.graphs import window_bounds
+from gmnn.data.graphs import kept_indices, window_bounds
 from gmnn.inference.streaming import Prediction, StreamEngine, as_event_packet
 
 C = 8
@@ -43,8 +43,9 @@ def events(n, span, seed=0, bursty=False):
     return ev
 
 
-def run(ev, T, S, n_max, B=3, rule="latest", packets=None, keep_probs=True, log=None):
-    eng = StreamEngine(time_bin_infer(T, log), C, T, S, n_max, batch_size=B, rule=rule, keep_probs=keep_probs)
+def run(ev, T, S, n_max, B=3, rule="latest", packets=None, keep_probs=True, log=None, subsample="recent"):
+    eng = StreamEngine(time_bin_infer(T, log), C, T, S, n_max, batch_size=B, rule=rule, keep_probs=keep_probs,
+                       subsample=subsample)
     parts = []
     cuts = [0, ev.shape[0]] if packets is None else packets
     for a, b in zip(cuts[:-1], cuts[1:]):
@@ -53,7 +54,7 @@ def run(ev, T, S, n_max, B=3, rule="latest", packets=None, keep_probs=True, log=
     return Prediction.concat(parts, C, keep_probs), eng
 
 
-def expected(ev, T, S, n_max, rule):
+def expected(ev, T, S, n_max, rule, subsample="recent"):
     """Brute force over window_bounds: per event, the windows whose kept set holds it."""
     wb = window_bounds(ev["t"], T, S)
     n = ev.shape[0]
@@ -65,15 +66,15 @@ def expected(ev, T, S, n_max, rule):
     probs_of = {}
     infer = time_bin_infer(T)
     for k, (s, e, i0, i1) in enumerate(wb):
-        lo = max(i0, i1 - n_max) if n_max else i0
+        idx = kept_indices(i0, i1, n_max, subsample)
         contain[i0:i1] = k
-        if i1 > lo:
-            p = infer([(ev[lo:i1], s)])[0]
-            probs_of[k] = (lo, i1, p)
-            psum[lo:i1] += p
-            cnt[lo:i1] += 1
-            latest[lo:i1] = k
-            latest_p[lo:i1] = p
+        if idx.size:
+            p = infer([(ev[idx], s)])[0]
+            probs_of[k] = (idx, p)
+            psum[idx] += p
+            cnt[idx] += 1
+            latest[idx] = k
+            latest_p[idx] = p
     if rule == "mean":
         probs = psum / np.maximum(cnt, 1)[:, None]
     else:
@@ -83,13 +84,14 @@ def expected(ev, T, S, n_max, rule):
 
 @pytest.mark.parametrize("T,S,n_max,B", [(100_000, None, 300, 3), (100_000, 50_000, 300, 2), (90_000, 30_000, 150, 4),
                                          (100_000, 100_000, None, 1)])
-def test_windows_and_graph_nodes_match_training(T, S, n_max, B):
+@pytest.mark.parametrize("subsample", ["recent", "uniform"])
+def test_windows_and_graph_nodes_match_training(T, S, n_max, B, subsample):
     ev = events(4000, 1_200_000, seed=1, bursty=True)
     log = []
-    pred, eng = run(ev, T, S, n_max, B=B, log=log)
+    pred, eng = run(ev, T, S, n_max, B=B, log=log, subsample=subsample)
     wb = window_bounds(ev["t"], T, S)
     rows = []
-    eng2 = StreamEngine(time_bin_infer(T), C, T, S, n_max, batch_size=B)
+    eng2 = StreamEngine(time_bin_infer(T), C, T, S, n_max, batch_size=B, subsample=subsample)
     eng2.push(ev)
     eng2.finish()
     rows = eng2.drain_windows()
@@ -100,18 +102,20 @@ def test_windows_and_graph_nodes_match_training(T, S, n_max, B):
     assert len(log) == len(nonempty)
     for (nodes, start), k in zip(log, nonempty):
         s, e, i0, i1 = wb[k]
-        lo = max(i0, i1 - n_max) if n_max else i0
-        assert start == s and np.array_equal(nodes, ev[lo:i1])
+        idx = kept_indices(i0, i1, n_max, subsample)
+        assert start == s and np.array_equal(nodes, ev[idx])
+        assert rows[k, 5] == idx[0]  # first_kept
     assert len(pred) == ev.shape[0]
 
 
 @pytest.mark.parametrize("rule", ["latest", "mean"])
 @pytest.mark.parametrize("S", [None, 50_000, 25_000])
-def test_label_rule_and_fallback(rule, S):
+@pytest.mark.parametrize("subsample", ["recent", "uniform"])
+def test_label_rule_and_fallback(rule, S, subsample):
     T, n_max = 100_000, 120
     ev = events(5000, 1_000_000, seed=2, bursty=True)
-    pred, _ = run(ev, T, S, n_max, rule=rule)
-    wb, probs, latest, cnt, contain, probs_of = expected(ev, T, S, n_max, rule)
+    pred, _ = run(ev, T, S, n_max, rule=rule, subsample=subsample)
+    wb, probs, latest, cnt, contain, probs_of = expected(ev, T, S, n_max, rule, subsample)
     kept = cnt > 0
     assert (~kept).sum() > 100 and kept.sum() > 100  # both cases are exercised
     np.testing.assert_array_equal(pred.kept, kept)
@@ -125,8 +129,8 @@ def test_label_rule_and_fallback(rule, S):
     drop = np.flatnonzero(~kept)
     np.testing.assert_array_equal(pred.window[drop], contain[drop])
     for i in drop[:: max(1, drop.size // 150)]:
-        lo, hi, p = probs_of[contain[i]]
-        d2 = (ev["x"][lo:hi].astype(float) - ev["x"][i]) ** 2 + (ev["y"][lo:hi].astype(float) - ev["y"][i]) ** 2
+        idx, p = probs_of[contain[i]]
+        d2 = (ev["x"][idx].astype(float) - ev["x"][i]) ** 2 + (ev["y"][idx].astype(float) - ev["y"][i]) ** 2
         nearest = np.flatnonzero(d2 == d2.min())
         assert any(np.allclose(pred.probs[i], p[j]) for j in nearest)
         assert pred.labels[i] in set(p[nearest].argmax(1).tolist())

@@ -37,7 +37,13 @@ def test_every_variant_and_source_composes(variant, source, esd_root, tmp_path):
 def test_defaults_and_hydra_settings(tmp_path):
     cfg = compose("train", [f"output_dir={tmp_path}"], return_hydra_config=True)
     choices = cfg.hydra.runtime.choices
-    assert (choices.data, choices.model, choices.trainer, choices.logger) == ("synthetic", "gmnn", "default", "csv")
+    assert (choices.data, choices.model, choices.trainer, choices.logger) == ("synthetic_agnostic", "gmnn", "default", "csv")
+    # the default data is the synthetic default with the object-vs-background task
+    syn = compose("train", ["data=synthetic", f"output_dir={tmp_path}"]).data
+    assert cfg.data.class_agnostic is True and cfg.data.num_classes == 2 and cfg.model.num_classes == 2
+    assert syn.class_agnostic is False and syn.num_classes == 16
+    assert {k: v for k, v in cfg.data.items() if k not in ("class_agnostic", "num_classes")} == \
+        {k: v for k, v in syn.items() if k not in ("class_agnostic", "num_classes")}
     assert cfg.hydra.job.chdir is False
     assert cfg.hydra.run.dir.startswith("outputs/") and cfg.hydra.sweep.dir.startswith("multirun/")
     assert cfg.plugins == [] and cfg.ckpt_path is None and cfg.evaluate is True and cfg.seed == 42

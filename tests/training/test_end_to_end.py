@@ -8,6 +8,7 @@ import json
 import pytest
 import torch
 
+from gmnn.evaluation.reference import REFERENCE_NAME
 from gmnn.training.config import compose
 from gmnn.training.train import train
 
@@ -96,12 +97,21 @@ def test_evaluate_compares_runs_side_by_side(tiny_runs):
     cfg = compose("eval", [f"ckpt=[{ckpts}]", f"out_dir={tmp / 'compare'}", "report.max_batches=1",
                            "report.timing.enabled=false", "report.plots.enabled=false"])
     result = evaluate(cfg)
-    assert set(result["summary"]) == {"gmnn", "pointmixer", "gtnn"}
+    assert set(result["summary"]) == {"gmnn", "pointmixer", "gtnn", REFERENCE_NAME}
     rows = list(csv.DictReader(open(result["files"]["table2"])))
-    ours = {(r["model"], r["split"]) for r in rows if r["source"] == "ours"}
-    assert ours == {(v, s) for v in ("gmnn", "pointmixer", "gtnn") for s in ("known", "unknown")}
+    ours = {(r["model"], r["split"]) for r in rows if r["source"] == "ours" and r["matching"] == ("hungarian" if r["split"] == "unknown" else "none")}
+    assert ours == {(v, s) for v in ("gmnn", "pointmixer", "gtnn", REFERENCE_NAME) for s in ("known", "unknown")}
     sizes = {r["model"]: int(r["parameters"]) for r in csv.DictReader(open(result["files"]["table3"]))}
     assert sizes["GMNN"] == 3_900_000 and sizes["gmnn"] == runs["gmnn"]["evaluation"]["gmnn"]["parameters"]
+    assert REFERENCE_NAME not in sizes and REFERENCE_NAME not in open(result["files"]["boundary"]).read()
+    # the chance reference is scored on the very events the models were: OA = background share, Acc = 0
+    metrics = {d["name"]: d for d in json.load(open(result["files"]["json"]))}
+    assert metrics[REFERENCE_NAME]["reference"] and not metrics["gmnn"]["reference"]
+    for split in ("known", "unknown"):
+        cm = torch.tensor(metrics["gmnn"]["splits"][split]["overall_unmatched" if split == "unknown" else "overall"]["confmat"])
+        ref = result["summary"][REFERENCE_NAME][split]
+        assert ref["oa"] == pytest.approx(float(cm[0].sum() / cm.sum())) and 0 < ref["oa"] < 1
+        assert ref["acc"] == 0.0 and ref["miou"] < ref["oa"]
     # the same checkpoint and data give the same numbers as the report written after training
     assert result["summary"]["gmnn"]["unknown"]["miou"] == pytest.approx(runs["gmnn"]["evaluation"]["gmnn"]["unknown"]["miou"])
     with pytest.raises(ValueError, match="but a 'gtnn' model was asked for"):
@@ -123,3 +133,16 @@ def test_unregistered_names_fail_before_training(override, match, tmp_path):
         train(compose("train", over))
     assert not (tmp_path / "run" / "checkpoints").exists()
     assert not (tmp_path / "data").exists()  # nothing was generated either
+
+
+def test_tensorboard_and_mlflow_loggers_record_the_run(tmp_path):
+    mlruns = tmp_path / "mlruns"
+    overrides = tiny_overrides(tmp_path, "gmnn", "run", extras=False) + [
+        "logger=[csv,tensorboard,mlflow]", f"logger.mlflow.tracking_uri={mlruns.as_uri()}", "evaluate=false"]
+    r = train(compose("train", overrides))
+    assert r["global_step"] == 2
+    assert list((tmp_path / "run" / "tensorboard").rglob("events.out.tfevents.*"))
+    # MLflow's file store: mlruns/<experiment>/<run>/metrics/<key>, a key's "/" nesting folders
+    logged = {p.relative_to(next(q for q in p.parents if q.name == "metrics")).as_posix()
+              for p in mlruns.rglob("*") if p.is_file() and "metrics" in p.parts}
+    assert {"train/loss_step", "val/miou"} <= logged
