@@ -243,7 +243,9 @@ class SegmentationMetrics(Metric):
         total = torch.zeros((), dtype=torch.long, device=target.device)
         for g in torch.unique(batch[fp_all]).tolist():
             m = batch == g
-            near = boundary_mask(pix[m], target[m], self.boundary_px)
+            t = target[m]
+            # boundary_mask skips labels < 0; map another ignore_index onto that convention
+            near = boundary_mask(pix[m], torch.where(t == self.ignore_index, -1, t), self.boundary_px)
             total += (near & fp_all[m]).sum()
         return total
 

@@ -381,6 +381,15 @@ class EventDataModule(L.LightningDataModule):
             raise ValueError("data: the training split has no windows (check data.root, data.min_events, data.val_fraction)")
 
     # ---- loaders -----------------------------------------------------------------
+    def training_sensor_size(self) -> Optional[List[int]]:
+        """The (W, H) of the training split's sequences when they share one (checkpoints
+        store it so that prediction can check recordings against it), else None."""
+        ds = self.datasets.get("train") if self.datasets else None
+        if ds is None or not len(ds):
+            return None
+        sizes = {tuple(int(v) for v in s) for s in ds.payload["sensor_size"]}
+        return list(sizes.pop()) if len(sizes) == 1 else None
+
     def dataset(self, split: str) -> WindowDataset:
         if not self.datasets:
             raise RuntimeError("EventDataModule: call setup() first")

@@ -59,13 +59,14 @@ def _ms_to_us(name: str, ms) -> int:
     return int(round(us))
 
 
-def training_sensor_size(data_config: Optional[Mapping[str, Any]]) -> Optional[Tuple[int, int]]:
-    """The sensor (W, H) a checkpoint was trained on: its data config's ``sensor_size``
-    when stored, else DAVIS346 for the ESD and synthetic sources (both 346 x 260),
-    else None (unknown: not checked)."""
+def training_sensor_size(data_config: Optional[Mapping[str, Any]], stored=None) -> Optional[Tuple[int, int]]:
+    """The sensor (W, H) a checkpoint was trained on: ``stored`` (the size training recorded
+    in the checkpoint) or the data config's ``sensor_size`` when given, else DAVIS346 for
+    the ESD and synthetic sources (both 346 x 260), else None (unknown: not checked)."""
     dc = dict(data_config or {})
-    if dc.get("sensor_size"):
-        w, h = (int(v) for v in dc["sensor_size"])
+    size = stored or dc.get("sensor_size")
+    if size:
+        w, h = (int(v) for v in size)
         return w, h
     source = str(dc.get("source", "")).lower()
     if source in ("esd", "synthetic") or "esd" in str(dc.get("_target_", "")).lower():
@@ -144,7 +145,7 @@ class Segmenter:
         use_polarity = bool(in_ch) if in_ch is not None else bool(dc.get("use_polarity", False))
         names = class_names(int(num_classes), dc)
         return cls(model, int(num_classes), window_us=window_us, stride_us=stride_us, n_max=n_max,
-                   use_polarity=use_polarity, sensor_size=training_sensor_size(dc), device=dev,
+                   use_polarity=use_polarity, sensor_size=training_sensor_size(dc, info.get("sensor_size")), device=dev,
                    batch_size=batch_size, rule=rule, rescale=rescale, class_names=names,
                    info={k: v for k, v in info.items() if k != "hyper_parameters"}, subsample=subsample)
 

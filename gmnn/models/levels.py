@@ -138,9 +138,11 @@ def fold_level_weights(scores: torch.Tensor, ks: Sequence[int], weights: torch.T
         top = scores.amax(2, keepdim=True)
     e = (scores - top).exp()
     Z = _segment_sums(e, bounds, sizes).cumsum(2)                        # [H, N, L]
-    coef = (weights / Z).flip(2).cumsum(2).flip(2)                       # sum_{l >= t} w_l / Z_l
-    res = _scale_segments(e, coef, sizes, out)
     tiny = torch.finfo(scores.dtype).tiny * 2.0 ** 24  # far above the subnormals
+    # The clamp only touches rows that are redone below; without it their w / Z is inf and
+    # the backward of the discarded product is 0 * inf = NaN, which reaches every parameter.
+    coef = (weights / Z.clamp_min(tiny)).flip(2).cumsum(2).flip(2)       # sum_{l >= t} w_l / Z_l
+    res = _scale_segments(e, coef, sizes, out)
     with torch.no_grad():
         bad = (Z[..., 0] < tiny).any(0).nonzero().view(-1)               # rows to redo
     if bad.numel():

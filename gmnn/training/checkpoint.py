@@ -61,6 +61,7 @@ def checkpoint_info(ckpt: Dict[str, Any], path: PathLike = "<checkpoint>") -> Di
         "model_config": model_cfg,
         "num_classes": meta.get("num_classes", hp.get("num_classes")),
         "data_config": meta.get("data_config", hp.get("data")),
+        "sensor_size": meta.get("sensor_size"),
         "num_parameters": meta.get("num_parameters"),
         "gmnn_version": meta.get("gmnn_version"),
         "epoch": ckpt.get("epoch"),

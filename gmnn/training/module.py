@@ -242,6 +242,7 @@ class SegmentationModule(pl.LightningModule):
     def on_save_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
         from gmnn import __version__
 
+        dm = getattr(self._trainer, "datamodule", None) if self._trainer is not None else None
         checkpoint["gmnn"] = {
             "format": CHECKPOINT_FORMAT,
             "gmnn_version": __version__,
@@ -249,6 +250,8 @@ class SegmentationModule(pl.LightningModule):
             "model_config": self.hparams.model,
             "num_classes": self.hparams.num_classes,
             "data_config": self.hparams.data,
+            # (W, H) of the training recordings; prediction checks recordings against it
+            "sensor_size": dm.training_sensor_size() if hasattr(dm, "training_sensor_size") else None,
             "num_parameters": int(sum(p.numel() for p in self.model.parameters())),
         }
         checkpoint["gmnn_rng"] = rng_state()

@@ -176,3 +176,16 @@ def test_stream_passes_empty_packets_and_aedat_like_fields(ckpt):
     assert [len(pred) for _, pred in out] == [1000, 0, 1500, 0, 500]
     want = seg.predict(s.events)
     np.testing.assert_array_equal(np.concatenate([pred.labels for _, pred in out]), want)
+
+
+def test_stored_training_sensor_size_is_checked(tmp_path):
+    # training records the recordings' sensor in the checkpoint; it wins over the data source's default
+    path = tiny_checkpoint(tmp_path / "wide.ckpt", num_classes=4, source="synthetic")
+    ck = torch.load(path, weights_only=True)
+    ck["gmnn"]["sensor_size"] = [640, 480]
+    torch.save(ck, path)
+    seg = Segmenter.from_checkpoint(path)
+    assert seg.sensor_size == (640, 480)
+    assert seg.predict(stream(2000, 200_000, sensor_size=(640, 480), seed=6)).shape == (2000,)
+    with pytest.raises(ValueError, match="recording is 346x260 but the model was trained on 640x480"):
+        seg.predict(stream(2000, 200_000, seed=6))

@@ -43,6 +43,20 @@ def test_fold_is_stable_for_extreme_scores():
     torch.testing.assert_close(got.sum(-1), torch.full((2, 4), 1.0))
 
 
+def test_gradients_stay_finite_on_rows_that_take_the_stable_path():
+    # found in review: the discarded fast-path product of a redone row had w / Z = inf, and
+    # its backward (0 * inf) put NaN into every gradient although the forward was right
+    levels, w = [2, 4, 8], torch.tensor([0.2, 0.3, 0.5])
+    rows = torch.tensor([[0.0, 0, 1, 1, 1, 1, 1, 100], [0.3, -0.2, 1, 0.5, 0, 2, 1, -1]])  # extreme, normal
+    s = rows.unsqueeze(0).clone().requires_grad_(True)
+    ref_s = rows.unsqueeze(0).double().clone().requires_grad_(True)
+    probe = torch.randn(1, 2, 8, generator=torch.Generator().manual_seed(0))
+    (fold_level_weights(s, levels, w) * probe).sum().backward()
+    (per_level(ref_s, levels, w.double().tolist()) * probe.double()).sum().backward()
+    assert torch.isfinite(s.grad).all()
+    torch.testing.assert_close(s.grad.double(), ref_s.grad, rtol=1e-4, atol=1e-6)
+
+
 @pytest.mark.parametrize("levels", [[16, 32, 48, 64], [3, 9, 12]])
 def test_fast_and_stable_paths_agree(levels):
     g = torch.Generator().manual_seed(4)

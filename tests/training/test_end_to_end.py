@@ -75,8 +75,10 @@ def test_train_writes_checkpoints_logs_config_and_report(tiny_runs):
         assert set(ev) >= {"known", "unknown", "parameters"}
         for split in ("known", "unknown"):
             assert 0.0 <= ev[split]["miou"] <= 1.0 and 0.0 <= ev[split]["acc"] <= 1.0
-        params = sum(p.numel() for p in torch.load(r["last_checkpoint"], weights_only=True)["state_dict"].values() if p.dtype.is_floating_point)
+        ck = torch.load(r["last_checkpoint"], weights_only=True)
+        params = sum(p.numel() for p in ck["state_dict"].values() if p.dtype.is_floating_point)
         assert ev["parameters"] > 0 and ev["parameters"] <= params
+        assert ck["gmnn"]["sensor_size"] == [346, 260]  # the training recordings' sensor, for prediction's check
 
 
 def test_unknown_split_holds_unknown_classes(tiny_runs):

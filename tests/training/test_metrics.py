@@ -113,6 +113,18 @@ def test_boundary_share_hand_case():
     assert m15.compute()["fp_boundary"] == 2
 
 
+@pytest.mark.parametrize("ignore_index", [-1, 255])
+def test_ignored_events_draw_no_object_edge(ignore_index):
+    # an FP right beside an ignored event and far from every object is not "on a boundary"
+    pix = T([(5, 5), (30, 30), (31, 30), (40, 40)])
+    target = T([1, ignore_index, 0, 0])
+    pred = T([1, 1, 1, 0])
+    m = SegmentationMetrics(2, ignore_index=ignore_index)
+    m.update(pred, target, T([0, 0, 0, 0]), pix)
+    r = m.compute()
+    assert r["fp"] == 1 and r["fp_boundary"] == 0
+
+
 def test_boundary_is_per_window():
     # the same pixel is near an object in window 0 but alone in window 1
     pix = T([(5, 5), (6, 5), (5, 5)])
