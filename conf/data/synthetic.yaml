@@ -1,8 +1,8 @@
 # The built-in default: a synthetic ESD-like dataset (gmnn.data.synthetic), generated
 # once under ${data.root} in ESD's layout (ESD-1 known objects -> train/val,
 # ESD-2 unknown objects -> test) and then read exactly like ESD.
-# Sized so that the default `python train.py` trains and evaluates in about 10 minutes
-# on 2 CPU cores: 8 + 4 sequences of 0.4 s -> 24 train, 8 val, 16 test windows of
+# Sized so that the default `python train.py` (this data with class_agnostic: true, see
+# synthetic_agnostic.yaml) trains and evaluates in about 7 minutes on 2 CPU cores: 8 + 4 sequences of 0.4 s -> 24 train, 8 val, 16 test windows of
 # at most 2048 events. Scale up with data.synthetic.n_train=36 data.synthetic.duration_s=1.0
 # data.n_max=10000 (the paper's N_max).
 _target_: gmnn.data.datamodule.EventDataModule

@@ -1,0 +1,99 @@
+"""How fast a configuration learns: a plain training loop (no Lightning, no checkpoints)
+that prints train and validation figures every few steps.
+
+    python benchmarks/learning_probe.py --steps 120                          # the default run's config
+    python benchmarks/learning_probe.py --steps 180 data=synthetic           # the 16-class task
+    python benchmarks/learning_probe.py --steps 150 --lr 1e-2 data=synthetic data.subsample=uniform
+
+Positional arguments are Hydra overrides of conf/train.yaml, so the model, the data and
+the loss are exactly those of ``python train.py ...``. The optimiser is AdamW with a
+20-step linear warm-up and then a constant lr (``--lr``, ``--weight-decay``), so runs of
+different lengths are comparable step by step. Every ``--every`` steps it prints the mean
+training loss since the last line and, in eval mode: overall accuracy (OA), mIoU over the
+classes present, and object-vs-background accuracy, on the training windows (augmented,
+as served) and on the validation windows. Used for the choice of the default task in
+docs/training.md. Run one probe at a time: two torch processes on two cores are several
+times slower each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def scores(model, loader, num_classes: int):
+    """(OA, mIoU over present classes, object-vs-background accuracy) of ``model`` on ``loader``."""
+    was_training = model.training
+    model.eval()
+    cm = torch.zeros(num_classes, num_classes, dtype=torch.long)
+    with torch.no_grad():
+        for b in loader:
+            pred, y = model(b).argmax(1), b.y
+            m = y >= 0
+            cm += torch.bincount(y[m] * num_classes + pred[m], minlength=num_classes ** 2).view(num_classes, num_classes)
+    model.train(was_training)
+    tp, total = cm.diag().float(), cm.sum().clamp(min=1)
+    union = cm.sum(0) + cm.sum(1) - cm.diag()
+    present = (cm.sum(0) + cm.sum(1)) > 0
+    miou = (tp[present] / union[present].clamp(min=1)).mean()
+    fg_bg = (cm[0, 0] + cm[1:, 1:].sum()) / total
+    return float(tp.sum() / total), float(miou), float(fg_bg)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=120)
+    ap.add_argument("--every", type=int, default=30)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--weight-decay", type=float, default=0.01)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
+    args = ap.parse_args(argv)
+
+    from gmnn.training.config import compose
+    from gmnn.training.train import build_module, instantiate_clearly, validate_config
+
+    cfg = compose("train", ["output_dir=outputs/learning_probe", "data.progress=false"] + list(args.overrides))
+    validate_config(cfg)
+    torch.manual_seed(args.seed)
+    module = build_module(cfg)
+    model, criterion = module.model, module.criterion
+    dm = instantiate_clearly(cfg.data, "data", _convert_="all")
+    dm.prepare_data()
+    dm.setup("fit")
+    num_classes = int(cfg.data.num_classes)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / 20))
+    train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()
+    print(f"{cfg.model._target_} on {len(dm.dataset('train'))} train / {len(dm.dataset('val'))} val windows, "
+          f"{num_classes} classes, lr {args.lr:g}; overrides: {' '.join(args.overrides) or '-'}")
+    print(f"{'step':>5} {'s':>6} {'loss':>6} | {'train OA':>8} {'mIoU':>6} {'obj/bg':>6} | {'val OA':>6} {'mIoU':>6} {'obj/bg':>6}")
+    step, t0, losses = 0, time.perf_counter(), []
+    model.train()
+    while step < args.steps:
+        for batch in train_loader:
+            loss = criterion(model(batch), batch.y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            losses.append(float(loss.detach()))
+            step += 1
+            if step % args.every == 0 or step == args.steps:
+                tr, va = scores(model, train_loader, num_classes), scores(model, val_loader, num_classes)
+                recent = losses[-args.every:]
+                print(f"{step:5d} {time.perf_counter() - t0:6.0f} {sum(recent) / len(recent):6.3f} | "
+                      f"{tr[0]:8.3f} {tr[1]:6.3f} {tr[2]:6.3f} | {va[0]:6.3f} {va[1]:6.3f} {va[2]:6.3f}", flush=True)
+            if step >= args.steps:
+                break
+
+
+if __name__ == "__main__":
+    main()
