@@ -4,8 +4,9 @@
 #   python train.py model=pointmixer trainer=cpu      # another variant
 #   python train.py model=gmnn data=esd data.root=/path/to/ESD experiment=paper
 #   python train.py -m model=gmnn,pointmixer,gtnn     # multirun, one folder per variant
-# _self_ comes before experiment so that an experiment (`# @package _global_`) can
-# override the keys set in this file (optimizer, scheduler, ...).
+# _self_ comes before recipe and experiment so that they (`# @package _global_`) can
+# override the keys set in this file (optimizer, scheduler, ...). recipe/<data>.yaml, when
+# there is one, is the optimisation that data brings: data=esd -> the paper's settings.
 defaults:
   - data: synthetic_agnostic   # the synthetic default, object vs background (conf/data/)
   - model: gmnn
@@ -13,6 +14,7 @@ defaults:
   - logger: csv
   - report: default
   - _self_
+  - optional recipe: ${data}
   - experiment: null
 
 # modules imported before anything is built (their @register decorators run), e.g. [my_pkg.my_mixer]

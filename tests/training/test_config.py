@@ -62,6 +62,17 @@ def test_paper_experiment_overrides_primary_config(tmp_path):
 def test_esd_data_defaults_are_the_papers(esd_root):
     cfg = compose("train", ["data=esd", f"data.root={esd_root}", "output_dir=x"])
     assert (cfg.data.batch_size, cfg.data.window_ms, cfg.data.n_max) == (4, 100, 10000)
+    # data=esd brings the paper's optimisation (conf/recipe/esd.yaml), the same as experiment=paper
+    paper = compose("train", ["experiment=paper", "output_dir=x"])
+    for key in ("optimizer", "loss"):
+        assert OmegaConf.to_container(cfg[key]) == OmegaConf.to_container(paper[key]), key
+    assert cfg.optimizer.name == "sgd" and cfg.scheduler is None
+    both = compose("train", ["data=esd", f"data.root={esd_root}", "experiment=paper", "output_dir=x"])
+    assert OmegaConf.to_container(both.optimizer) == OmegaConf.to_container(cfg.optimizer)
+    # the command line still wins, and data without a recipe keeps train.yaml's default
+    mine = compose("train", ["data=esd", f"data.root={esd_root}", "optimizer.name=adamw", "optimizer.lr=0.01", "output_dir=x"])
+    assert (mine.optimizer.name, mine.optimizer.lr) == ("adamw", 0.01)
+    assert compose("train", ["data=synthetic", "output_dir=x"]).optimizer.name == "adamw"
 
 
 def test_unknown_key_is_refused():
