@@ -9,9 +9,9 @@ graph nodes (:func:`kept_indices`), chosen by the ``subsample`` rule:
 
 * ``"recent"`` (the paper's N_max): the most recent ``n_max``, ``[i1 - n_max, i1)``;
 * ``"uniform"``: ``n_max`` events evenly spaced in time order over the whole window
-  (every (i1 - i0) / n_max-th event). The graph then shows the objects' full outline
-  over T at a lower event density instead of the last few milliseconds, which is what a
-  small ``n_max`` needs (the CPU-sized synthetic default, docs/data.md).
+  (every (i1 - i0) / n_max-th event). The graph then shows the objects' whole sweep
+  over T at a lower event density instead of the last few milliseconds, for an
+  ``n_max`` that is small against the window's events (docs/event_graphs.md).
 
 A graph is a :class:`torch_geometric.data.Data` with
 
@@ -106,8 +106,8 @@ def kept_indices(i0: int, i1: int, n_max: Optional[int], subsample: str = "recen
         return np.arange(i0, i1, dtype=np.int64)
     if check_subsample(subsample) == "recent":
         return np.arange(i1 - int(n_max), i1, dtype=np.int64)
-    # floor(j * n / n_max) for j < n_max: strictly increasing because n > n_max, and the
-    # last pick is the window's latest event so both rules end at the same event
+    # offsets n - 1 - floor(j * n / n_max), j = n_max - 1 ... 0: distinct because the steps
+    # n / n_max exceed 1, and j = 0 picks the latest event, where "recent" ends as well
     return i0 + n - 1 - (np.arange(int(n_max) - 1, -1, -1, dtype=np.int64) * n) // int(n_max)
 
 

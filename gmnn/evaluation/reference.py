@@ -10,7 +10,6 @@ out.
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor, nn
 
 REFERENCE_NAME = "all background (reference)"

@@ -3,9 +3,9 @@
 Windows are those of :func:`gmnn.data.graphs.window_bounds`: they start at the first
 event and follow every ``stride`` µs, each covering ``[start, start + T)``, and of
 each window ``n_max`` events become graph nodes by the ``subsample`` rule of training
-(:func:`gmnn.data.graphs.kept_indices`: the most recent, or evenly spaced). The engine finds them incrementally, so a stream of any length is
-processed with memory bounded by about ``T + (batch_size - 1) * stride`` of events
-plus one packet.
+(:func:`gmnn.data.graphs.kept_indices`: the most recent, or evenly spaced). The engine
+finds them incrementally, so a stream of any length is processed with memory bounded by
+about ``T + (batch_size - 1) * stride`` of events plus one packet.
 
 **Which window labels an event.** ``rule="latest"`` (default): the label (and its
 probability) comes from the *latest* window whose graph held the event as a node.
@@ -14,9 +14,10 @@ held the event, and the label is their argmax (``window`` then names the latest 
 those windows). With ``stride == T`` (no overlap) both rules give the same result.
 
 **Events no graph held** (dropped by ``n_max`` in every window that contains them --
-the oldest events of a busy window, or those between the picks of ``"uniform"``): they take the label, score and probabilities of
-the nearest node in pixel space ``(x, y)`` of the *latest* window containing them
-(one k-d tree query per window), and are flagged ``kept = False``.
+the oldest events of a busy window, or those between the picks of ``"uniform"``): they
+take the label, score and probabilities of the nearest node in pixel space ``(x, y)`` of
+the *latest* window containing them (one k-d tree query per window), and are flagged
+``kept = False``.
 
 **Determinism.** Windows are run in fixed groups ``[0, B), [B, 2B), ...`` of
 ``batch_size = B`` windows per forward pass (the last group may be shorter), whatever

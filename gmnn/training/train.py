@@ -174,7 +174,7 @@ def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
         try:
             loggers.append(instantiate(lcfg))
         except Exception as exc:
-            hint = {"tensorboard": " (pip install -e '.[loggers]')", "mlflow": " (pip install -e '.[loggers]')"}.get(name, "")
+            hint = " (pip install -e '.[loggers]')" if name in ("tensorboard", "mlflow") else ""
             raise ValueError(f"logger.{name}: could not be built{hint}: {exc}") from exc
     return loggers
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import lightning.pytorch as pl
 import torch
 from torch import nn
-from torch_geometric.data import Batch, Data
+from torch_geometric.data import Data
 from torch_geometric.loader import DataLoader
 
 
@@ -76,7 +76,7 @@ def stub_overrides(out_dir, *extra, max_epochs: int = 2, model: str = "gmnn_trai
     return [
         "~data",
         "~model",
-        f"+data={{_target_:gmnn_training_stubs.TinyDataModule,num_classes:3,in_channels:1}}",
+        "+data={_target_:gmnn_training_stubs.TinyDataModule,num_classes:3,in_channels:1}",
         f"+model={{_target_:{model},num_classes:3,in_channels:1}}",
         "trainer=cpu",
         f"trainer.max_epochs={max_epochs}",

@@ -1,7 +1,6 @@
 """Checkpoints: primitive hyper-parameters (weights_only loading), model rebuild without
 config files, exact resume, and clear errors for wrong or broken checkpoints."""
 
-import os
 
 import pytest
 import torch

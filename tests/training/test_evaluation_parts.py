@@ -2,7 +2,6 @@
 graph, report options, timing."""
 
 import pytest
-import torch
 from torch_geometric.data import Batch
 
 from gmnn_training_stubs import TinyPointNet, make_graph
