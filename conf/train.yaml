@@ -14,7 +14,7 @@ defaults:
   - logger: csv
   - report: default
   - _self_
-  - optional recipe: ${data}
+  - optional recipe: ${oc.select:data,none}
   - experiment: null
 
 # modules imported before anything is built (their @register decorators run), e.g. [my_pkg.my_mixer]

@@ -73,6 +73,9 @@ def test_esd_data_defaults_are_the_papers(esd_root):
     mine = compose("train", ["data=esd", f"data.root={esd_root}", "optimizer.name=adamw", "optimizer.lr=0.01", "output_dir=x"])
     assert (mine.optimizer.name, mine.optimizer.lr) == ("adamw", 0.01)
     assert compose("train", ["data=synthetic", "output_dir=x"]).optimizer.name == "adamw"
+    # so does a data config given inline instead of a data group choice
+    inline = compose("train", ["~data", "+data={_target_:x,num_classes:3,in_channels:0}", "output_dir=x"])
+    assert inline.optimizer.name == "adamw" and inline.data.num_classes == 3
 
 
 def test_unknown_key_is_refused():
