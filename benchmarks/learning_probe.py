@@ -29,22 +29,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def scores(model, loader, num_classes: int):
-    """(OA, mIoU over present classes, object-vs-background accuracy) of ``model`` on ``loader``."""
+    """(OA, mIoU over present classes, object-vs-background accuracy) of ``model`` on
+    ``loader``, from the project's own metrics (gmnn.metrics)."""
+    from gmnn.metrics import SegmentationMetrics
+
     was_training = model.training
     model.eval()
-    cm = torch.zeros(num_classes, num_classes, dtype=torch.long)
+    m = SegmentationMetrics(num_classes, sync_on_compute=False)
     with torch.no_grad():
         for b in loader:
-            pred, y = model(b).argmax(1), b.y
-            m = y >= 0
-            cm += torch.bincount(y[m] * num_classes + pred[m], minlength=num_classes ** 2).view(num_classes, num_classes)
+            m.update(model(b).argmax(1), b.y, b.batch)
     model.train(was_training)
-    tp, total = cm.diag().float(), cm.sum().clamp(min=1)
-    union = cm.sum(0) + cm.sum(1) - cm.diag()
-    present = (cm.sum(0) + cm.sum(1)) > 0
-    miou = (tp[present] / union[present].clamp(min=1)).mean()
-    fg_bg = (cm[0, 0] + cm[1:, 1:].sum()) / total
-    return float(tp.sum() / total), float(miou), float(fg_bg)
+    r = m.compute()
+    binary = r["tp"] + r["fp"] + r["tn"] + r["fn"]
+    return float(r["oa"]), float(r["miou"]), (r["tp"] + r["tn"]) / max(binary, 1)
 
 
 def main(argv=None) -> None:

@@ -241,6 +241,7 @@ def write_report(results, out_dir, paper_reference: bool = True, plots: bool = T
         write_text_atomic(out / name, text)
         files[key] = str(out / name)
 
+    models = _models(results)  # without the chance reference
     t2, t2c = table_objects(results, paper_reference)
     matched = sorted({s for r in results for s, d in r.splits.items() if d.get("matching", "none") != "none"})
     match_note = (
@@ -271,13 +272,13 @@ def write_report(results, out_dir, paper_reference: bool = True, plots: bool = T
     if plots:
         from gmnn.evaluation.plots import write_plots
 
-        images = write_plots(_models(results), out / "plots")
+        images = write_plots(models, out / "plots")
         files.update({f"plot:{Path(p).stem}": p for p in images})
 
-    run_rows = [[r.name, r.variant, f"{r.num_parameters:,}", f"`{r.checkpoint}`" if r.checkpoint else "–"] for r in _models(results)]
+    run_rows = [[r.name, r.variant, f"{r.num_parameters:,}", f"`{r.checkpoint}`" if r.checkpoint else "–"] for r in models]
     chance = (" The row *all background (reference)* scores a predictor that labels every event background on "
               "the same events: what no learning gets (OA = the background share, Acc = 0)."
-              if len(_models(results)) < len(results) else "")
+              if len(models) < len(results) else "")
     ref = " Rows marked *(paper)* are the numbers published by Kachole et al. (CVPRW 2023) on ESD, for reference; they were not measured here." if paper_reference else ""
     md = [
         "# Evaluation report",
