@@ -28,7 +28,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def scores(model, loader, num_classes: int):
+def scores(model, loader, num_classes: int, max_batches=None):
     """(OA, mIoU over present classes, object-vs-background accuracy) of ``model`` on
     ``loader``, from the project's own metrics (gmnn.metrics)."""
     from gmnn.metrics import SegmentationMetrics
@@ -37,7 +37,9 @@ def scores(model, loader, num_classes: int):
     model.eval()
     m = SegmentationMetrics(num_classes, sync_on_compute=False)
     with torch.no_grad():
-        for b in loader:
+        for i, b in enumerate(loader):
+            if max_batches is not None and i >= max_batches:
+                break
             m.update(model(b).argmax(1), b.y, b.batch)
     model.train(was_training)
     r = m.compute()
@@ -52,6 +54,10 @@ def main(argv=None) -> None:
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--weight-decay", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-batches", type=int, default=None,
+                    help="score at most this many batches of each split (default: all; large datasets)")
+    ap.add_argument("--init-from", default=None,
+                    help="warm start: a checkpoint (or 'pretrained') whose tensors of matching name and shape are loaded")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
     args = ap.parse_args(argv)
 
@@ -63,6 +69,11 @@ def main(argv=None) -> None:
     torch.manual_seed(args.seed)
     module = build_module(cfg)
     model, criterion = module.model, module.criterion
+    if args.init_from:
+        from gmnn.training.warm_start import warm_start
+
+        ws = warm_start(model, args.init_from)
+        print(f"init_from {args.init_from}: {len(ws['loaded'])} tensors loaded, afresh: {', '.join(ws['skipped'])}")
     dm = instantiate_clearly(cfg.data, "data", _convert_="all")
     dm.prepare_data()
     dm.setup("fit")
@@ -85,7 +96,8 @@ def main(argv=None) -> None:
             losses.append(float(loss.detach()))
             step += 1
             if step % args.every == 0 or step == args.steps:
-                tr, va = scores(model, train_loader, num_classes), scores(model, val_loader, num_classes)
+                tr = scores(model, train_loader, num_classes, args.eval_batches)
+                va = scores(model, val_loader, num_classes, args.eval_batches)
                 recent = losses[-args.every:]
                 print(f"{step:5d} {time.perf_counter() - t0:6.0f} {sum(recent) / len(recent):6.3f} | "
                       f"{tr[0]:8.3f} {tr[1]:6.3f} {tr[2]:6.3f} | {va[0]:6.3f} {va[1]:6.3f} {va[2]:6.3f}", flush=True)

@@ -24,6 +24,9 @@ seed: 42
 deterministic: false
 # resume: path of a checkpoint written by a previous run (continues epoch, optimiser, schedule)
 ckpt_path: null
+# warm start: a checkpoint (or "pretrained", the packaged object-vs-background GMNN) whose model
+# tensors of matching name and shape initialise this model (e.g. all but the head's last layer)
+init_from: null
 # after fitting, score the val, known (test_known) and unknown splits and write the report into <output_dir>/report
 evaluate: true
 # where checkpoints, logs, the resolved config and the report go (a fresh folder per run);

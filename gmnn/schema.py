@@ -168,7 +168,7 @@ TRAINER: Dict[str, Spec] = {
 TRAIN: Dict[str, Spec] = {
     **DATA, **REPORT, **MODEL, **TRAINER,
     "plugins": MODULES, "seed": optional(integer()), "deterministic": BOOL | one_of("warn"),
-    "ckpt_path": optional(STR), "evaluate": BOOL, "output_dir": STR, "overwrite_run": BOOL,
+    "ckpt_path": optional(STR), "init_from": optional(STR), "evaluate": BOOL, "output_dir": STR, "overwrite_run": BOOL,
     "optimizer": MAPPING, "optimizer.name": STR, "optimizer.lr": number(0, lo_open=True),
     "optimizer.weight_decay": optional(number(0)), "optimizer.momentum": optional(number(0, 1, hi_open=True)),
     "scheduler": optional(MAPPING), "scheduler.name": STR, "scheduler.warmup": number(0),

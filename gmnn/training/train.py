@@ -93,6 +93,11 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"seed: expected an integer or null, got {seed!r}")
     if cfg.get("ckpt_path"):
         check_resume_checkpoint(str(cfg.ckpt_path), model_variant(cfg), cfg)
+    if cfg.get("init_from"):
+        from gmnn.pretrained import resolve_checkpoint
+
+        if not resolve_checkpoint(str(cfg.init_from)).is_file():
+            raise FileNotFoundError(f"init_from: checkpoint {str(cfg.init_from)!r} does not exist")
 
 
 def num_classes_of(cfg: DictConfig) -> int:
@@ -303,6 +308,12 @@ def train(cfg: DictConfig, out: Optional[Path] = None) -> Dict[str, Any]:
     # cheapest first, so a bad model argument fails before any data is generated or read
     module = build_module(cfg)
     log.info("model %s: %d parameters", module.hparams.variant, sum(p.numel() for p in module.model.parameters()))
+    if cfg.get("init_from") and not cfg.get("ckpt_path"):  # resuming restores its own weights
+        from gmnn.training.warm_start import warm_start
+
+        ws = warm_start(module.model, str(cfg.init_from))
+        log.info("init_from %s: %d tensors loaded, %d initialised afresh (%s)", cfg.init_from, len(ws["loaded"]),
+                 len(ws["skipped"]), ", ".join(ws["skipped"]) or "-")
     loggers = build_loggers(cfg, out)
     callbacks = build_callbacks(cfg, out, with_logger=bool(loggers))
     trainer = instantiate_clearly(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False, default_root_dir=str(out))

@@ -1,0 +1,109 @@
+"""Statistics of synthetic windows against the real ESD window (docs/synthetic.md's table).
+
+    python benchmarks/synthetic_stats.py                       # the calibration condition and its neighbours
+    python benchmarks/synthetic_stats.py --seeds 6 --texture 0.2
+
+Per condition, 100 ms windows of ``simulate(seed, n_objects=8, duration_s=0.4, ...)``:
+events per 100 ms, background share, ON share, and per object: its size (largest extent
+of its footprint, px) and the share of its footprint (the label mask at mid-window) that
+holds at least one of its own events within an 80 ms window — the real labelled ESD
+window has objects 35–110 px across with 43–72 % of each object's filled area carrying an
+event in 80 ms, and 19 % background.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+CONDITIONS = (
+    ("1 m/s, linear, good light", dict(speed=1.0, motion="linear", lighting="good", height_cm=82)),
+    ("1 m/s, rotational", dict(speed=1.0, motion="rotational", lighting="good", height_cm=82)),
+    ("1 m/s, 62 cm", dict(speed=1.0, motion="linear", lighting="good", height_cm=62)),
+    ("0.3 m/s", dict(speed=0.3, motion="linear", lighting="good", height_cm=82)),
+    ("0.15 m/s", dict(speed=0.15, motion="linear", lighting="good", height_cm=82)),
+    ("1 m/s, low light", dict(speed=1.0, motion="linear", lighting="low", height_cm=82)),
+)
+
+
+def scene_of(seed: int, n_objects: int, duration_s: float, knobs: dict, **cond):
+    """The scene :func:`simulate` draws for these arguments (same seed, same draws, same order)."""
+    from gmnn.data.events import DAVIS346
+    from gmnn.data.synthetic import generator as g
+    from gmnn.data.synthetic.scene import make_scene
+
+    rng = np.random.default_rng(int(seed))
+    types = g._draw_types(rng, g.KNOWN_TYPES, n_objects)
+    return make_scene(rng, type_ids=types, motion=cond["motion"], speed=float(cond["speed"]),
+                      height_cm=float(cond["height_cm"]), duration_s=duration_s, sensor_size=DAVIS346,
+                      label_dilation_px=g.LABEL_DILATION_PX, contrast=knobs["contrast"], texture=knobs["texture"],
+                      shading=knobs["shading"], table_marks=knobs["table_marks"])
+
+
+def window_stats(stream, scene, t0_us: float, window_us: float = 100_000, cover_us: float = 80_000):
+    from gmnn.data.synthetic.render import lookup_labels
+
+    w, h = stream.sensor_size
+    ev = stream.events
+    t = ev["t"].astype(np.int64)
+    sel = (t >= t0_us) & (t < t0_us + window_us)
+    lab = ev["label"][sel].astype(np.int64)
+    n = int(sel.sum())
+    out = {"events": n, "background": float((lab == 0).mean()) if n else np.nan,
+           "on": float((ev["p"][sel] > 0).mean()) if n else np.nan, "sizes": [], "cover": []}
+    yy, xx = np.mgrid[0:h, 0:w]
+    mid = np.full(w * h, (t0_us + cover_us / 2) * 1e-6)
+    foot, _ = lookup_labels(scene, xx.ravel().astype(np.uint16), yy.ravel().astype(np.uint16), mid, (w, h))
+    foot = foot.reshape(h, w)
+    c = (t >= t0_us) & (t < t0_us + cover_us)
+    ex, ey, el = ev["x"][c].astype(np.int64), ev["y"][c].astype(np.int64), ev["label"][c].astype(np.int64)
+    for o in np.unique(foot):
+        if o == 0:
+            continue
+        mask = foot == o
+        ys, xs = np.nonzero(mask)
+        if xs.min() == 0 or ys.min() == 0 or xs.max() == w - 1 or ys.max() == h - 1:
+            continue  # cut by the frame: its size and coverage would be partial
+        hit = np.zeros((h, w), bool)
+        m = el == o
+        hit[ey[m], ex[m]] = True
+        out["sizes"].append(max(xs.max() - xs.min(), ys.max() - ys.min()) + 1)
+        out["cover"].append(float((hit & mask).sum() / mask.sum()))
+    return out
+
+
+def main(argv=None) -> None:
+    from gmnn.data.synthetic import generator as g
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--objects", type=int, default=8)
+    for k in ("contrast", "texture", "shading", "table_marks"):
+        ap.add_argument(f"--{k.replace('_', '-')}", type=float, default=getattr(g, k.upper()))
+    args = ap.parse_args(argv)
+    knobs = {k: getattr(args, k) for k in ("contrast", "texture", "shading", "table_marks")}
+    print(f"knobs: {knobs}; {args.seeds} seeds x 4 windows of 100 ms, {args.objects} objects")
+    print("| condition | events / 100 ms | background | ON | object size px (10-90 %) | footprint with an event in 80 ms (10-50-90 %) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, cond in CONDITIONS:
+        rows = []
+        for seed in range(args.seeds):
+            stream, _ = g.simulate(seed, n_objects=args.objects, duration_s=0.4, **cond, **knobs)
+            scene = scene_of(seed, args.objects, 0.4, knobs, **cond)
+            rows += [window_stats(stream, scene, k * 100_000) for k in range(4)]
+        sizes = np.concatenate([r["sizes"] for r in rows])
+        cover = np.concatenate([r["cover"] for r in rows])
+        print(f"| {name} | {np.mean([r['events'] for r in rows]) / 1e3:.1f} k | "
+              f"{np.nanmean([r['background'] for r in rows]):.0%} | {np.nanmean([r['on'] for r in rows]):.0%} | "
+              f"{np.percentile(sizes, 10):.0f}–{np.percentile(sizes, 90):.0f} | "
+              f"{np.percentile(cover, 10):.0%} / {np.percentile(cover, 50):.0%} / {np.percentile(cover, 90):.0%} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""Warm start: initialise a model from another checkpoint's weights (``init_from``).
+
+Unlike resuming (``ckpt_path``), only the model's tensors are taken, and only those whose
+name and shape match, so a model trained on another task (the packaged object-vs-background
+GMNN, ``init_from=pretrained``) initialises the same architecture with a different
+number of classes: everything but the last layer of the head. The checkpoint is read
+with the safe loader (:func:`gmnn.training.checkpoint.read_checkpoint`, weights only).
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List
+
+import torch
+
+from gmnn.pretrained import resolve_checkpoint
+from gmnn.training.checkpoint import read_checkpoint
+
+
+def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dict[str, List[str]]:
+    """Copy the tensors of checkpoint ``spec`` (a path or ``"pretrained"``) into ``model``
+    where name and shape match; returns ``{"loaded": [...], "skipped": [...]}`` (skipped:
+    the model's tensors that the checkpoint lacks or holds with another shape).
+
+    Raises ValueError naming the checkpoint when it holds no model weights or fewer than
+    ``min_share`` of the model's tensors match: that is another architecture, not a warm start.
+    """
+    path = resolve_checkpoint(spec)
+    ckpt = read_checkpoint(path)
+    stored = ckpt.get("state_dict")
+    if not isinstance(stored, dict):
+        raise ValueError(f"init_from: checkpoint {str(path)!r} has no 'state_dict' of model weights")
+    stored = {k[len("model."):]: v for k, v in stored.items() if k.startswith("model.")}
+    own = model.state_dict()
+    loaded, skipped = [], []
+    for name, tensor in own.items():
+        src = stored.get(name)
+        if isinstance(src, torch.Tensor) and src.shape == tensor.shape:
+            loaded.append(name)
+        else:
+            skipped.append(name)
+    if len(loaded) < min_share * max(len(own), 1):
+        raise ValueError(
+            f"init_from: checkpoint {str(path)!r} matches only {len(loaded)} of the model's {len(own)} tensors "
+            f"(by name and shape); expected a checkpoint of the same architecture, e.g. of another class count")
+    with torch.no_grad():
+        for name in loaded:
+            own[name].copy_(stored[name].to(own[name].dtype))
+    return {"loaded": loaded, "skipped": skipped}

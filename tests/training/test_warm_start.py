@@ -1,0 +1,49 @@
+"""Warm start (init_from): matching tensors are copied, the rest keeps its initialisation."""
+
+import pytest
+import torch
+
+from gmnn.models import GMNN
+from gmnn.training.config import compose
+from gmnn.training.train import validate_config
+from gmnn.training.warm_start import warm_start
+
+SMALL = dict(widths=[8, 16, 16, 16, 16], enc_blocks=[0, 1, 1, 1, 1], dec_blocks=[1, 1, 1, 1, 0])
+
+
+def _save(model, path):
+    torch.save({"state_dict": {f"model.{k}": v for k, v in model.state_dict().items()}}, path)
+    return str(path)
+
+
+def test_warm_start_copies_all_but_the_mismatched_head(tmp_path):
+    torch.manual_seed(0)
+    src = GMNN(num_classes=2, **SMALL)
+    torch.manual_seed(1)
+    dst = GMNN(num_classes=16, **SMALL)
+    fresh = {k: v.clone() for k, v in dst.state_dict().items()}
+    out = warm_start(dst, _save(src, tmp_path / "a.ckpt"))
+    assert out["skipped"] and all(fresh[k].shape != src.state_dict()[k].shape for k in out["skipped"])
+    assert len(out["loaded"]) + len(out["skipped"]) == len(fresh)
+    for k in out["loaded"]:
+        assert torch.equal(dst.state_dict()[k], src.state_dict()[k]), k
+    for k in out["skipped"]:
+        assert torch.equal(dst.state_dict()[k], fresh[k]), k
+    # something real was copied: a loaded weight differs from dst's own initialisation
+    assert any(not torch.equal(fresh[k], src.state_dict()[k]) for k in out["loaded"] if fresh[k].is_floating_point())
+
+
+def test_warm_start_refuses_another_architecture_and_weightless_files(tmp_path):
+    other = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], enc_blocks=[0, 2, 2, 2, 2], dec_blocks=[2, 2, 2, 2, 0])
+    with pytest.raises(ValueError, match="matches only"):
+        warm_start(GMNN(num_classes=2, **SMALL), _save(other, tmp_path / "o.ckpt"))
+    torch.save({"epoch": 3}, tmp_path / "w.ckpt")
+    with pytest.raises(ValueError, match="no 'state_dict'"):
+        warm_start(GMNN(num_classes=2, **SMALL), str(tmp_path / "w.ckpt"))
+
+
+def test_missing_init_from_is_a_config_error_before_anything_is_built(tmp_path):
+    cfg = compose("train", [f"output_dir={tmp_path / 'run'}", f"init_from={tmp_path / 'nope.ckpt'}"])
+    with pytest.raises(FileNotFoundError, match="init_from.*nope.ckpt"):
+        validate_config(cfg)
+    assert not (tmp_path / "run").exists()
