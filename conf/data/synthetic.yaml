@@ -1,15 +1,15 @@
-# The built-in default: a synthetic ESD-like dataset (gmnn.data.synthetic), generated
+# The built-in 16-class data: a synthetic ESD-like dataset (gmnn.data.synthetic), generated
 # once under ${data.root} in ESD's layout (ESD-1 known objects -> train / val / test_known,
 # ESD-2 unknown objects -> test) and then read exactly like ESD.
-# Sized so that the default `python train.py` (this data with class_agnostic: true, see
-# synthetic_agnostic.yaml) trains and evaluates in about 16 minutes on 2 CPU cores: 10 + 4
-# sequences of 0.4 s -> 6 / 2 / 2 known sequences = 24 train, 8 val, 8 test_known windows,
-# and 16 test (unknown-object) windows, of at most 2048 events. Scale up with data.synthetic.n_train=36 data.synthetic.duration_s=1.0
-# data.n_max=10000 (the paper's N_max).
+# Sized for the object classes (docs/training.md, "Learning the 16 classes"): many short scenes
+# rather than a few long ones, because a class seen in a handful of training scenes does not
+# generalise. 640 + 32 sequences of 0.1 s -> 384 / 128 / 128 known windows (train / val /
+# test_known) and 32 unknown-object windows of at most 2048 events. The default
+# `python train.py` (synthetic_agnostic.yaml) uses a smaller set of this data under its own root.
 _target_: gmnn.data.datamodule.EventDataModule
 _convert_: all
 source: synthetic
-root: ${oc.env:GMNN_DATA,data}/synthetic
+root: ${oc.env:GMNN_DATA,data}/synthetic_classes   # its own folder: switching tasks does not regenerate
 camera: left
 window_ms: 100            # T
 stride_ms: null           # null = T (no overlap); < T gives overlapping windows
@@ -42,9 +42,9 @@ test_splits: [test]       # add test_known for the known-object (held-out ESD-1)
 predict_split: test
 progress: true
 synthetic:                # gmnn.data.synthetic.SyntheticDatasetSpec; any change regenerates
-  n_train: 10             # ESD-1 sequences (known objects 1-10): train / val / test_known
-  n_test: 4               # ESD-2 sequences (unknown objects 11-15)
-  duration_s: 0.4
+  n_train: 640            # ESD-1 sequences (known objects 1-10): train / val / test_known
+  n_test: 32              # ESD-2 sequences (unknown objects 11-15)
+  duration_s: 0.1         # one 100 ms window per scene
   seed: 0
   n_objects_train: [2, 8]
   n_objects_test: [2, 5]

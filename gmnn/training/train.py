@@ -309,11 +309,15 @@ def train(cfg: DictConfig, out: Optional[Path] = None) -> Dict[str, Any]:
     module = build_module(cfg)
     log.info("model %s: %d parameters", module.hparams.variant, sum(p.numel() for p in module.model.parameters()))
     if cfg.get("init_from") and not cfg.get("ckpt_path"):  # resuming restores its own weights
-        from gmnn.training.warm_start import warm_start
+        from gmnn.training.warm_start import warm_start_for
 
-        ws = warm_start(module.model, str(cfg.init_from))
-        log.info("init_from %s: %d tensors loaded, %d initialised afresh (%s)", cfg.init_from, len(ws["loaded"]),
-                 len(ws["skipped"]), ", ".join(ws["skipped"]) or "-")
+        ws = warm_start_for(module.model, str(cfg.init_from), module.hparams.variant)
+        if ws is None:
+            log.warning("init_from=pretrained: the packaged model does not fit this %s (another variant or size); "
+                        "training from scratch", module.hparams.variant)
+        else:
+            log.info("init_from %s: %d tensors loaded, %d initialised afresh (%s)", cfg.init_from, len(ws["loaded"]),
+                     len(ws["skipped"]), ", ".join(ws["skipped"]) or "-")
     loggers = build_loggers(cfg, out)
     callbacks = build_callbacks(cfg, out, with_logger=bool(loggers))
     trainer = instantiate_clearly(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False, default_root_dir=str(out))

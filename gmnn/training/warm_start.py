@@ -9,12 +9,12 @@ with the safe loader (:func:`gmnn.training.checkpoint.read_checkpoint`, weights 
 
 from __future__ import annotations
 
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import torch
 
-from gmnn.pretrained import resolve_checkpoint
-from gmnn.training.checkpoint import read_checkpoint
+from gmnn.pretrained import PRETRAINED_NAME, resolve_checkpoint
+from gmnn.training.checkpoint import checkpoint_info, read_checkpoint
 
 
 def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dict[str, List[str]]:
@@ -47,3 +47,20 @@ def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dic
         for name in loaded:
             own[name].copy_(stored[name].to(own[name].dtype))
     return {"loaded": loaded, "skipped": skipped}
+
+
+def warm_start_for(model: torch.nn.Module, spec: str, variant: str) -> Optional[Dict[str, List[str]]]:
+    """:func:`warm_start`, except that the name ``"pretrained"`` stands for "the packaged
+    model, if it fits": for another variant, or the same variant at another size (fewer than
+    half of the tensors match), it returns None and the caller trains from scratch, so that
+    a recipe can warm-start the default GMNN and still let ``model=pointmixer`` or a
+    narrower GMNN train. A path is always taken strictly."""
+    if str(spec) == PRETRAINED_NAME:
+        path = resolve_checkpoint(spec)
+        if checkpoint_info(read_checkpoint(path), path).get("variant") != variant:
+            return None
+        try:
+            return warm_start(model, spec)
+        except ValueError:
+            return None
+    return warm_start(model, spec)

@@ -42,8 +42,13 @@ def test_defaults_and_hydra_settings(tmp_path):
     syn = compose("train", ["data=synthetic", f"output_dir={tmp_path}"]).data
     assert cfg.data.class_agnostic is True and cfg.data.num_classes == 2 and cfg.model.num_classes == 2
     assert syn.class_agnostic is False and syn.num_classes == 16
-    assert {k: v for k, v in cfg.data.items() if k not in ("class_agnostic", "num_classes")} == \
-        {k: v for k, v in syn.items() if k not in ("class_agnostic", "num_classes")}
+    # the same data settings, at a smaller size under its own root (switching tasks does not regenerate)
+    own = ("class_agnostic", "num_classes", "root", "synthetic")
+    assert {k: v for k, v in cfg.data.items() if k not in own} == {k: v for k, v in syn.items() if k not in own}
+    assert cfg.data.root != syn.root
+    assert cfg.data.synthetic.n_train < syn.synthetic.n_train
+    assert {k: v for k, v in cfg.data.synthetic.items() if k not in ("n_train", "n_test", "duration_s")} == \
+        {k: v for k, v in syn.synthetic.items() if k not in ("n_train", "n_test", "duration_s")}
     assert cfg.hydra.job.chdir is False
     assert cfg.hydra.run.dir.startswith("outputs/") and cfg.hydra.sweep.dir.startswith("multirun/")
     assert cfg.plugins == [] and cfg.ckpt_path is None and cfg.evaluate is True and cfg.seed == 42

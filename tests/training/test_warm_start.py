@@ -47,3 +47,18 @@ def test_missing_init_from_is_a_config_error_before_anything_is_built(tmp_path):
     with pytest.raises(FileNotFoundError, match="init_from.*nope.ckpt"):
         validate_config(cfg)
     assert not (tmp_path / "run").exists()
+
+
+def test_pretrained_name_warm_starts_its_own_variant_only():
+    from gmnn.training.warm_start import warm_start_for
+
+    # the packaged model is the object-vs-background GMNN: a 16-class GMNN takes all but the head's output layer
+    out = warm_start_for(GMNN(num_classes=16), "pretrained", "gmnn")
+    assert out["skipped"] == ["head.out.weight", "head.out.bias"]
+    assert warm_start_for(torch.nn.Linear(2, 2), "pretrained", "pointmixer") is None
+    assert warm_start_for(GMNN(num_classes=16, **SMALL), "pretrained", "gmnn") is None  # another size
+
+
+def test_the_16_class_recipe_warm_starts_and_the_default_does_not():
+    assert compose("train", ["data=synthetic"]).init_from == "pretrained"
+    assert compose("train", []).init_from is None
