@@ -56,7 +56,7 @@ def test_train_py_checkpoint_through_predict_cli(tmp_path):
     ov = ["model=gmnn", "data=synthetic", f"data.root={tmp_path / 'data'}", f"data.cache_dir={tmp_path / 'cache'}",
           "data.synthetic.n_train=2", "data.synthetic.n_test=1", "data.synthetic.duration_s=0.2", "data.n_max=256",
           "data.batch_size=1", "data.progress=false", "data.cache_workers=0", "++model.widths=[8,16,16,16,16]",
-          "trainer=fast", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1", "evaluate=false",
+          "trainer=fast", "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1", "evaluate=false",
           f"output_dir={tmp_path / 'run'}"]
     result = train(compose("train", ov))
     rec = next((tmp_path / "data").rglob("left.mat"))

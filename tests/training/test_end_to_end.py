@@ -31,6 +31,7 @@ def tiny_overrides(tmp, variant, run_name, extras=True):
         "data.cache_workers=0",
         "++model.widths=[8,16,16,16,16]",
         "trainer=fast",
+        "trainer.max_epochs=1",  # data=synthetic brings recipe/synthetic.yaml's epoch count, which outranks the trainer group
         "trainer.limit_train_batches=2",
         "trainer.limit_val_batches=1",
         "report.max_batches=1",
