@@ -4,7 +4,7 @@ _target_: lightning.pytorch.Trainer
 accelerator: auto
 devices: 1
 num_nodes: 1                  # machines; >1 with DDP (trainer=ddp) under hydra/launcher=submitit_slurm (docs/training.md)
-max_epochs: 60
+max_epochs: 16
 max_steps: -1
 limit_train_batches: null     # null = all; a float is a fraction, an int a number of batches
 limit_val_batches: null
