@@ -26,9 +26,11 @@ from torch.nn import functional as F
 
 from gmnn.models.layers import EdgeNorm, check_channels, row_chunks
 from gmnn.models.neighbourhood import Neighbourhood
+from gmnn.ops import edge_mix
 from gmnn.registry import Registry
 
 INTER_SETS = Registry("inter_set")
+EDGE_IMPLS = ("auto", "kernel", "torch")
 
 
 def inter_name(inter) -> str:
@@ -94,7 +96,8 @@ def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tens
 
 
 def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor,
-                       nbrs: Neighbourhood, chunk_edges: int = 16384, aggregate=None) -> torch.Tensor:
+                       nbrs: Neighbourhood, chunk_edges: int = 16384, aggregate=None,
+                       impl: str = "auto") -> torch.Tensor:
     """:func:`mix_through_edges` for terms of the form m_is = W[h, i, s] * values[idx[i, s]]
     (CCM's: head h's channels scaled by its weight), the same numbers.
 
@@ -102,10 +105,29 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     per node a projection [Ns, H, H] once, per edge a gather and an H x H contraction
     instead of the [k, C] terms; used where that is smaller (H * H < C: the fine
     resolutions, where the edges are many). ``aggregate(values, idx, weights)`` gives u.
+
+    ``impl``: ``kernel`` runs the softmax and sum of every head through
+    :func:`gmnn.ops.edge_mix.edge_softmax_sum` (CPU, a receiver-sorted inverse map; any H:
+    nothing per edge is materialised there); ``torch`` the tensor code below (the reference,
+    and any device); ``auto`` the kernel where it applies.
     """
+    if impl not in EDGE_IMPLS:
+        raise ValueError(f"impl: expected one of {EDGE_IMPLS}, got {impl!r}")
     k = idx.shape[1]
     h = weights.shape[0]
     C = values.shape[1]
+    inv = nbrs.inverse(k)
+    if impl == "auto" and aggregate is not None and hasattr(inv, "perm") and edge_mix.supported(values, weights):
+        impl = "kernel"
+    if impl == "kernel":
+        # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
+        proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, C // h),
+                            torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, C // h))
+        n = idx.shape[0]
+        pos = op.position_scores(-nbrs.rel[:, :k]).reshape(n * k, h)
+        r = edge_mix.edge_softmax_sum(weights.reshape(h, n * k), proj, pos, op.score_term.bias, op.value.bias,
+                                      inv.perm, inv.ptr)
+        return aggregate(values, idx, weights) + op.spread(r)
     if h * h >= C or aggregate is None:
         return mix_through_edges(op, lambda r: edge_terms(values, idx[r], weights[:, r]), nbrs, k, chunk_edges)
     n = idx.shape[0]
@@ -165,5 +187,8 @@ class EdgeInterSet(nn.Module):
     def combine(self, scores: torch.Tensor, values: torch.Tensor, inverse, num_source: int) -> torch.Tensor:
         """[num_source, C]: the softmax over each receiver's inverse set, summed into it."""
         a = inverse.softmax(scores)
-        r = inverse.scatter_sum(a * values)[:num_source]                  # [Ns, H]
+        return self.spread(inverse.scatter_sum(a * values)[:num_source])    # [Ns, H] -> [Ns, C]
+
+    def spread(self, r: torch.Tensor) -> torch.Tensor:
+        """[N, H] per-head results -> [N, C]: channel c gets the result of the head owning it."""
         return r.repeat_interleave(self.score_pos.in_features // self.heads, dim=1)

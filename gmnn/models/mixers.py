@@ -337,6 +337,7 @@ class CCMMixer(nn.Module):
     """
 
     impl = "fused"
+    edge_impl = "auto"  # gmnn.models.interset.mix_weighted_edges's impl (a class attribute: no config key)
 
     def __init__(self, channels: int, levels: Sequence[int] = (16, 32, 48, 64),
                  weights: Optional[Sequence[float]] = None, learnable_weights: bool = False,
@@ -383,8 +384,10 @@ class CCMMixer(nn.Module):
             if reference:  # the reference queries its own maps: one per level, one for the union
                 nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, k, backend=nbrs.backend)
             w = self.intra.weights(x, x, nbrs)
+            # the reference keeps the tensor path of the inter-set too (the oracle of the kernel)
             return mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(k), w, nbrs, self.chunk_edges,
-                                      lambda v, i, a: aggregate(v, i, a, self.intra.aggregation))
+                                      lambda v, i, a: aggregate(v, i, a, self.intra.aggregation),
+                                      impl="torch" if reference else self.edge_impl)
         u = self.intra(x, x, nbrs)
         if reference:  # the reference queries its own inter-set map too
             nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, self.inter_k, backend=nbrs.backend)
