@@ -31,7 +31,8 @@ from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.interset import INTER_SETS, inter_name, mix_weighted_edges
-from gmnn.models.scoring import PairScore, hidden_width
+from gmnn.models.scoring import CCMScore, PairScore, hidden_width
+from gmnn.ops import score_fold
 from gmnn.ops.registries import MIXERS, SCORING
 
 IMPLS = ("fused", "reference", "single")
@@ -151,10 +152,17 @@ class IntraSet(nn.Module):
         self.value = nn.Linear(channels, channels)  # g3
         self.mask_padding = bool(mask_padding)
         self.chunk_edges = int(chunk_edges)
+        # how the ccm score and the level fold run: "auto" (the gmnn.ops.score_fold kernel where it
+        # applies: impl fused, score ccm, CPU) or "torch" (the tensor path); no config key
+        self.score_impl = "auto"
 
     @property
     def k_max(self) -> int:
         return self.levels.k_max
+
+    def _use_kernel(self, x: torch.Tensor) -> bool:
+        return (self.score_impl == "auto" and self.impl == "fused" and isinstance(self.score, CCMScore)
+                and score_fold.supported(x))
 
     def _weights(self, s: torch.Tensor, valid: Optional[torch.Tensor], out=None) -> torch.Tensor:
         if self.impl == "single":
@@ -181,6 +189,10 @@ class IntraSet(nn.Module):
         k = self.k_max
         prep = self.score.prepare(x_src, x_dst, nbrs)
         valid = nbrs.valid_or_none(k) if self.mask_padding else None
+        if self._use_kernel(x_src):
+            pair = self.score.pair
+            return score_fold.score_fold(prep[0], prep[1], pair.out.weight, pair.out.bias, nbrs.level(k),
+                                         self.levels.unique_levels, self.levels.folded(), valid)
         n = nbrs.num_query
         chunks = [slice(0, n)] if torch.is_grad_enabled() else row_chunks(n, k, self.chunk_edges)
         if len(chunks) == 1:

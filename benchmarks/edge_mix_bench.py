@@ -1,0 +1,141 @@
+"""GMNN with the fused edge inter-set kernel against the tensor path it replaced, in one run.
+
+    python benchmarks/edge_mix_bench.py                 # forward of 1 x 10000 events, train step 4 x 5000
+    python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --impls torch,kernels
+
+Both paths compute the same function (tests/models/test_edge_mix_kernel.py); only
+``CCMMixer.edge_impl`` differs. Forward (eval, ``torch.inference_mode``) and training
+step (forward, cross-entropy, backward, SGD) are timed round-robin with a pykdtree
+k = 64 query on the same 10000 points, so a loaded machine slows all of them alike:
+``/kd`` is each median over the query's median. Prints the max |difference| of the
+outputs and of the gradients between the paths as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models_bench import graph, kdtree_query  # noqa: E402
+
+from gmnn.models import GMNN, CCMMixer  # noqa: E402
+from gmnn.models.mixers import IntraSet  # noqa: E402
+from torch_geometric.data import Batch  # noqa: E402
+
+IMPLS = ("torch", "edge", "kernels")
+CLOCK = time.perf_counter
+
+
+def set_impl(model, impl: str) -> None:
+    """``torch``: the tensor paths; ``edge``: the edge inter-set kernel only; ``kernels``: that and
+    the score + level-fold kernel (gmnn.ops.score_fold) of every CCM intra-set and transition down."""
+    if impl not in IMPLS:
+        raise SystemExit(f"--impls: expected names among {IMPLS}, got {impl!r}")
+    for m in model.modules():
+        if isinstance(m, CCMMixer):
+            m.edge_impl = "torch" if impl == "torch" else "kernel"
+        if isinstance(m, IntraSet):
+            m.score_impl = "auto" if impl == "kernels" else "torch"
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--n", type=int, default=10000)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--impls", default=",".join(IMPLS))
+    p.add_argument("--cpu-time", action="store_true",
+                   help="time the process's CPU seconds instead of wall time (steadier on a loaded machine; "
+                        "with --threads 1 it is the work done)")
+    a = p.parse_args(argv)
+    global CLOCK
+    CLOCK = time.process_time if a.cpu_time else time.perf_counter
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    impls = a.impls.split(",")
+    torch.manual_seed(0)
+    model = GMNN(num_classes=16)
+    seq = graph(a.n, 1)          # models_bench's graphs and baseline
+    kd_query = kdtree_query(seq.pos)
+    train = Batch.from_data_list([graph(a.n // 2, 100 + i) for i in range(4)])
+    y = torch.randint(0, 16, (train.num_nodes,), generator=torch.Generator().manual_seed(0))
+    opt = torch.optim.SGD(model.parameters(), lr=0.0)   # lr 0: every repeat trains the same weights
+    state = copy.deepcopy(model.state_dict())   # each call starts from the same norms' statistics
+    times = {("kd", ""): []}
+    outs = {}
+
+    def fwd(impl):
+        model.load_state_dict(state)
+        model.eval()
+        set_impl(model, impl)
+        with torch.inference_mode():
+            t0 = CLOCK()
+            out = model(seq)
+            return CLOCK() - t0, out
+
+    def step(impl):
+        model.load_state_dict(state)
+        model.train()
+        set_impl(model, impl)
+        torch.manual_seed(0)
+        t0 = CLOCK()
+        opt.zero_grad()
+        loss = torch.nn.functional.cross_entropy(model(train), y)
+        loss.backward()
+        opt.step()
+        dt = CLOCK() - t0
+        return dt, [q.grad.clone() for q in model.parameters() if q.grad is not None]
+
+    for impl in impls:   # warm-up (numba compiles or loads its cache)
+        fwd(impl)
+        step(impl)
+    for _ in range(a.repeats):
+        for impl in impls:
+            dt, outs[("fwd", impl)] = fwd(impl)
+            times.setdefault(("fwd", impl), []).append(dt)
+            t0 = CLOCK()
+            kd_query()
+            times[("kd", "")].append(CLOCK() - t0)
+            dt, outs[("train", impl)] = step(impl)
+            times.setdefault(("train", impl), []).append(dt)
+    kd = statistics.median(times[("kd", "")])
+    print(f"# edge_mix_bench: {torch.get_num_threads()} thread(s), load avg {_load():.1f}, "
+          f"{'CPU' if CLOCK is time.process_time else 'wall'} time, "
+          f"pykdtree k=64 median {kd * 1e3:.1f} ms (in-run baseline)")
+    print(f"{'what':<8} {'impl':<8} {'median ms':>10} {'min ms':>8} {'/kd':>6}")
+    for (what, impl), ts in times.items():
+        if what == "kd":
+            continue
+        med = statistics.median(ts)
+        print(f"{what:<8} {impl:<8} {med * 1e3:>10.1f} {min(ts) * 1e3:>8.1f} {med / kd:>6.1f}")
+    ref = impls[0]
+    for got in impls[1:]:
+        d_out = (outs[("fwd", ref)] - outs[("fwd", got)]).abs().max().item()
+        d_grad = max((g1 - g2).abs().max().item() for g1, g2 in zip(outs[("train", ref)], outs[("train", got)]))
+        g_max = max(g.abs().max().item() for g in outs[("train", ref)])
+        for what in ("fwd", "train"):
+            r = statistics.median(times[(what, ref)]) / statistics.median(times[(what, got)])
+            print(f"# {what}: {got} {r:.2f}x faster than {ref}")
+        print(f"# max |out {ref} - out {got}| = {d_out:.2e}; max |gradient difference| {d_grad:.2e} "
+              f"(largest gradient {g_max:.2e})")
+
+
+def _load() -> float:
+    try:
+        import os
+
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+if __name__ == "__main__":
+    main()
