@@ -107,8 +107,8 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     resolutions, where the edges are many). ``aggregate(values, idx, weights)`` gives u.
 
     ``impl``: ``kernel`` runs the softmax and sum of every head through
-    :func:`gmnn.ops.edge_mix.edge_softmax_sum` (CPU, a receiver-sorted inverse map; any H:
-    nothing per edge is materialised there); ``torch`` the tensor code below (the reference,
+    :func:`gmnn.ops.edge_mix.edge_softmax_sum` (CPU; any H: nothing per edge is
+    materialised there); ``torch`` the tensor code below (the reference,
     and any device); ``auto`` the kernel where it applies.
     """
     if impl not in EDGE_IMPLS:
@@ -117,7 +117,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     h = weights.shape[0]
     C = values.shape[1]
     inv = nbrs.inverse(k)
-    if impl == "auto" and aggregate is not None and hasattr(inv, "perm") and edge_mix.supported(values, weights):
+    if impl == "auto" and aggregate is not None and edge_mix.supported(values, weights):
         impl = "kernel"
     if impl == "kernel":
         # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
@@ -126,7 +126,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
         n = idx.shape[0]
         pos = op.position_scores(-nbrs.rel[:, :k]).reshape(n * k, h)
         r = edge_mix.edge_softmax_sum(weights.reshape(h, n * k), proj, pos, op.score_term.bias, op.value.bias,
-                                      inv.perm, inv.ptr)
+                                      inv.target, k)
         return aggregate(values, idx, weights) + op.spread(r)
     if h * h >= C or aggregate is None:
         return mix_through_edges(op, lambda r: edge_terms(values, idx[r], weights[:, r]), nbrs, k, chunk_edges)

@@ -9,18 +9,22 @@ neighbour j = idx[i, s], head h owning its channels), the edge inter-set
     r_j = sum_{e in M^-1_j} softmax_{M^-1_j}(a)_e * b_e       [H]
 
 with P [Ns, H, 2H] the per-node projection of the values by the score and value maps
-(the maps are linear in m). The receiver of pair e is the very j whose projection it
-reads, so one receiver's whole inverse set works with one P[j]: :func:`edge_softmax_sum`
-runs receiver by receiver over the receiver-sorted pairs (the inverse map's ``perm`` /
-``ptr``), with no [E, H] or [E, C] tensor in the forward, and its backward recomputes
-a and b instead of saving them (it saves only the inputs and r). Each receiver's pairs
-are its own, so the receivers split over threads without write conflicts.
+(the maps are linear in m). :func:`edge_softmax_sum` computes r with no [E, H] or [E, C]
+tensor: one pass over the pairs in their own order (row-major, so W and pos are read
+sequentially; reading them in receiver order, through the inverse map's permutation,
+measured 3x slower from cache misses) with an online softmax per receiver (running
+maximum, rescaled sums; receivers' states are [Ns, H], which stay in cache). Its backward
+recomputes a and b from the inputs and the saved per-receiver maximum and sum instead of
+saving per-pair tensors. Threads take whole rows, each with its own receiver states, merged
+at the end (the merge of online softmaxes is exact).
 
 Compiled kernels release the GIL; work is split over ``torch.get_num_threads()``
 Python threads (as :mod:`gmnn.ops.knn_grid`). CPU tensors, float32 or float64.
 """
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -36,152 +40,141 @@ PARALLEL_PAIRS = 1 << 14
 
 
 @numba.jit(**_NB)
-def _forward_range(W, P, pos, bs, bv, perm, ptr, j0, j1, r):
-    """r[j] for receivers j in [j0, j1) (W [H, E], P [Ns, H, 2H], pos [E, H])."""
+def _forward_rows(W, P, pos, bs, bv, recv, e0, e1, m, den, num):
+    """Online softmax over pairs [e0, e1) in pair order (sequential in W and pos): per
+    receiver j and head o the running maximum m, sum of exp(a - m) den and of exp(a - m) b num."""
     H = W.shape[0]
-    mmax = 0
-    for j in range(j0, j1):
-        mmax = max(mmax, ptr[j + 1] - ptr[j])
-    a = np.empty((mmax, H), W.dtype)
-    b = np.empty((mmax, H), W.dtype)
-    for j in range(j0, j1):
-        p0 = ptr[j]
-        m = ptr[j + 1] - p0
-        if m == 0:
-            for o in range(H):
-                r[j, o] = 0.0
+    ns = P.shape[0]
+    for e in range(e0, e1):
+        j = recv[e]
+        if j >= ns:   # a sink pair (padded slot): in no receiver's set
             continue
-        for t in range(m):
-            e = perm[p0 + t]
-            for o in range(H):
-                sa = pos[e, o] + bs[o]
-                sb = bv[o]
-                for h in range(H):
-                    w = W[h, e]
-                    sa += w * P[j, h, o]
-                    sb += w * P[j, h, H + o]
-                a[t, o] = sa if sa > 0 else 0.0
-                b[t, o] = sb if sb > 0 else 0.0
         for o in range(H):
-            mx = a[0, o]
-            for t in range(1, m):
-                if a[t, o] > mx:
-                    mx = a[t, o]
-            den = 0.0
-            num = 0.0
-            for t in range(m):
-                ex = np.exp(a[t, o] - mx)
-                den += ex
-                num += ex * b[t, o]
-            r[j, o] = num / den
+            sa = pos[e, o] + bs[o]
+            sb = bv[o]
+            for h in range(H):
+                w = W[h, e]
+                sa += w * P[j, h, o]
+                sb += w * P[j, h, H + o]
+            a = sa if sa > 0 else 0.0
+            b = sb if sb > 0 else 0.0
+            mo = m[j, o]
+            if a > mo:
+                f = math.exp(mo - a)      # 0 for the first pair (mo = -inf)
+                den[j, o] = den[j, o] * f + 1.0
+                num[j, o] = num[j, o] * f + b
+                m[j, o] = a
+            else:
+                ex = math.exp(a - mo)
+                den[j, o] += ex
+                num[j, o] += ex * b
 
 
 @numba.jit(**_NB)
-def _backward_range(W, P, pos, bs, bv, perm, ptr, r, gr, j0, j1, gW, gP, gpos, gbias):
-    """Gradients of r for receivers [j0, j1): gW [H, E], gP [Ns, H, 2H], gpos [E, H]
-    (pairs of these receivers only) and gbias [2, H] (this range's sums)."""
+def _backward_rows(W, P, pos, bs, bv, recv, m, den, r, gr, e0, e1, gW, gP, gpos, gbias):
+    """Gradients for pairs [e0, e1): gW [H, E] and gpos [E, H] rows of these pairs, gP
+    [Ns, H, 2H] and gbias [2, H] this thread's own sums. m, den, r: the forward's, merged."""
     H = W.shape[0]
-    mmax = 0
-    for j in range(j0, j1):
-        mmax = max(mmax, ptr[j + 1] - ptr[j])
-    a = np.empty((mmax, H), W.dtype)
-    b = np.empty((mmax, H), W.dtype)
-    for j in range(j0, j1):
-        p0 = ptr[j]
-        m = ptr[j + 1] - p0
-        if m == 0:
+    ns = P.shape[0]
+    ga = np.empty(H, np.float64)
+    gb = np.empty(H, np.float64)
+    for e in range(e0, e1):
+        j = recv[e]
+        if j >= ns:
             continue
-        for t in range(m):
-            e = perm[p0 + t]
-            for o in range(H):
-                sa = pos[e, o] + bs[o]
-                sb = bv[o]
-                for h in range(H):
-                    w = W[h, e]
-                    sa += w * P[j, h, o]
-                    sb += w * P[j, h, H + o]
-                # keep the pre-activations' signs: ReLU's gradient is 0 at and below 0
-                a[t, o] = sa if sa > 0 else -1.0
-                b[t, o] = sb if sb > 0 else -1.0
         for o in range(H):
-            mx = 0.0  # a >= 0 after the ReLU and every set holds a pair: the maximum is >= 0
-            for t in range(m):
-                if a[t, o] > mx:
-                    mx = a[t, o]
-            den = 0.0
-            for t in range(m):
-                den += np.exp(max(a[t, o], 0.0) - mx)
-            g = gr[j, o]
-            rj = r[j, o]
-            for t in range(m):
-                e = perm[p0 + t]
-                bt = max(b[t, o], 0.0)
-                p = np.exp(max(a[t, o], 0.0) - mx) / den
-                gb = g * p if b[t, o] > 0 else 0.0                 # d r / d b_e = p_e
-                ga = g * p * (bt - rj) if a[t, o] > 0 else 0.0    # d r / d a_e = p_e (b_e - r)
-                gpos[e, o] = ga
-                gbias[0, o] += ga
-                gbias[1, o] += gb
-                for h in range(H):
-                    w = W[h, e]
-                    gW[h, e] += ga * P[j, h, o] + gb * P[j, h, H + o]
-                    gP[j, h, o] += w * ga
-                    gP[j, h, H + o] += w * gb
+            sa = pos[e, o] + bs[o]
+            sb = bv[o]
+            for h in range(H):
+                w = W[h, e]
+                sa += w * P[j, h, o]
+                sb += w * P[j, h, H + o]
+            g = gr[j, o] * math.exp((sa if sa > 0 else 0.0) - m[j, o]) / den[j, o]    # gr_j * p_e
+            gb[o] = g if sb > 0 else 0.0                                   # d r / d b_e = p_e
+            bval = sb if sb > 0 else 0.0
+            ga[o] = g * (bval - r[j, o]) if sa > 0 else 0.0                # d r / d a_e = p_e (b_e - r)
+            gpos[e, o] = ga[o]
+            gbias[0, o] += ga[o]
+            gbias[1, o] += gb[o]
+        for h in range(H):
+            w = W[h, e]
+            acc = 0.0
+            for o in range(H):
+                acc += ga[o] * P[j, h, o] + gb[o] * P[j, h, H + o]
+                gP[j, h, o] += w * ga[o]
+                gP[j, h, H + o] += w * gb[o]
+            gW[h, e] = acc
 
 
-def _ranges(ptr: np.ndarray, num_receivers: int, workers: int):
-    """Receiver ranges of about equal pair counts, one per worker."""
-    total = int(ptr[num_receivers])
-    if workers <= 1 or total < PARALLEL_PAIRS:
-        return [(0, num_receivers)]
-    cuts = np.searchsorted(ptr[: num_receivers + 1], np.linspace(0, total, workers + 1)[1:-1])
-    bounds = [0] + [int(c) for c in cuts] + [num_receivers]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+def _ranges(num_pairs: int, k: int, workers: int):
+    """Pair ranges of whole rows, one per worker (one range below PARALLEL_PAIRS pairs)."""
+    if workers <= 1 or num_pairs < PARALLEL_PAIRS:
+        return [(0, num_pairs)]
+    rows = num_pairs // k
+    b = np.linspace(0, rows, workers + 1).astype(np.int64) * k
+    return [(int(x), int(y)) for x, y in zip(b[:-1], b[1:]) if y > x]
 
 
-def _run(kernel, ranges, *args):
+def _run(kernel, ranges, args_of):
     if len(ranges) == 1:
-        kernel(*args[0](*ranges[0]))
+        kernel(*args_of(*ranges[0]))
         return
-    jobs = [_executor(len(ranges)).submit(kernel, *args[0](a, b)) for a, b in ranges]
+    jobs = [_executor(len(ranges)).submit(kernel, *args_of(a, b)) for a, b in ranges]
     for j in jobs:
         j.result()
 
 
 class EdgeSoftmaxSum(torch.autograd.Function):
     """r [Ns, H] of the module docstring; inputs W [H, E], P [Ns, H, 2H], pos [E, H], bs [H], bv [H],
-    perm [E'] / ptr [>= Ns + 1] of the receiver-sorted pairs (receivers >= Ns, e.g. a sink, are skipped)."""
+    recv [E] (each pair's receiver; >= Ns: a sink, in no set), k (pairs per row: threads split whole rows)."""
 
     @staticmethod
-    def forward(ctx, W, P, pos, bs, bv, perm, ptr):
-        ns = P.shape[0]
+    def forward(ctx, W, P, pos, bs, bv, recv, k):
+        ns, H = P.shape[0], W.shape[0]
         W, P, pos, bs, bv = (t.detach().contiguous() for t in (W, P, pos, bs, bv))
-        r = W.new_empty(ns, W.shape[0])
-        npa = [t.numpy() for t in (W, P, pos, bs, bv, perm, ptr)]
-        ranges = _ranges(npa[6], ns, torch.get_num_threads())
-        rn = r.numpy()
-        _run(_forward_range, ranges, lambda a, b: (*npa, a, b, rn))
-        ctx.save_for_backward(W, P, pos, bs, bv, perm, ptr, r)
+        ranges = _ranges(W.shape[1], k, torch.get_num_threads())
+        T = len(ranges)
+        m = torch.full((T, ns, H), float("-inf"), dtype=torch.float64)
+        den = torch.zeros(T, ns, H, dtype=torch.float64)
+        num = torch.zeros(T, ns, H, dtype=torch.float64)
+        npa = [t.numpy() for t in (W, P, pos, bs, bv, recv)]
+        bufs = [t.numpy() for t in (m, den, num)]
+        slot = {rg: i for i, rg in enumerate(ranges)}
+        _run(_forward_rows, ranges, lambda a, b: (*npa, a, b, *(x[slot[(a, b)]] for x in bufs)))
+        if T > 1:   # merge the threads' online softmaxes
+            M = m.amax(0)
+            f = torch.where(m == float("-inf"), 0.0, torch.exp(m - M.clamp_min(torch.finfo(M.dtype).min)))
+            den, num, m = (den * f).sum(0), (num * f).sum(0), M
+        else:
+            den, num, m = den[0], num[0], m[0]
+        empty = den == 0             # receivers in no set get 0
+        r64 = torch.where(empty, 0.0, num / torch.where(empty, 1.0, den))
+        den = torch.where(empty, 1.0, den)
+        r = r64.to(W.dtype)
+        ctx.save_for_backward(W, P, pos, bs, bv, recv, m, den, r64)
+        ctx.k = k
         return r
 
     @staticmethod
     @once_differentiable
     def backward(ctx, gr):
-        W, P, pos, bs, bv, perm, ptr, r = ctx.saved_tensors
+        W, P, pos, bs, bv, recv, m, den, r = ctx.saved_tensors
         ns, H = r.shape
-        gr = gr.contiguous().to(W.dtype)
-        gW = torch.zeros_like(W)   # pairs in no receiver's set (the sink) get 0
-        gP = torch.zeros_like(P)
+        gr = gr.contiguous().to(torch.float64)
+        ranges = _ranges(W.shape[1], ctx.k, torch.get_num_threads())
+        T = len(ranges)
+        gW = torch.zeros_like(W)   # sink pairs get 0
         gpos = torch.zeros_like(pos)
-        npa = [t.numpy() for t in (W, P, pos, bs, bv, perm, ptr, r, gr)]
-        ranges = _ranges(npa[6], ns, torch.get_num_threads())
-        gbias = torch.zeros(len(ranges), 2, H, dtype=W.dtype)
-        outs = [t.numpy() for t in (gW, gP, gpos)]
-        gb = gbias.numpy()
-        idx = {rg: i for i, rg in enumerate(ranges)}
-        _run(_backward_range, ranges, lambda a, b: (*npa, a, b, *outs, gb[idx[(a, b)]]))
-        gbias = gbias.sum(0)
-        return gW, gP, gpos, gbias[0], gbias[1], None, None
+        gP = torch.zeros(T, *P.shape, dtype=P.dtype)   # float64 sums: twice the cache footprint, ~1.4x slower here
+        gbias = torch.zeros(T, 2, H, dtype=torch.float64)
+        npa = [t.numpy() for t in (W, P, pos, bs, bv, recv, m, den, r, gr)]
+        outs = [t.numpy() for t in (gW, gP, gpos, gbias)]
+        slot = {rg: i for i, rg in enumerate(ranges)}
+        _run(_backward_rows, ranges,
+             lambda a, b: (*npa, a, b, outs[0], outs[1][slot[(a, b)]], outs[2], outs[3][slot[(a, b)]]))
+        dt = W.dtype
+        gbias = gbias.sum(0).to(dt)
+        return gW, gP.sum(0).to(dt), gpos, gbias[0], gbias[1], None, None
 
 
 def supported(*tensors: torch.Tensor) -> bool:
@@ -190,16 +183,17 @@ def supported(*tensors: torch.Tensor) -> bool:
 
 
 def edge_softmax_sum(W: torch.Tensor, P: torch.Tensor, pos: torch.Tensor, bs: torch.Tensor, bv: torch.Tensor,
-                     perm: torch.Tensor, ptr: torch.Tensor) -> torch.Tensor:
-    """r [Ns, H] (module docstring); differentiable in W, P, pos, bs and bv."""
+                     recv: torch.Tensor, k: int) -> torch.Tensor:
+    """r [Ns, H] (module docstring); differentiable in W, P, pos, bs and bv. ``recv`` [E]: the
+    receiver of each pair (row-major pairs i * k + s; a value >= Ns sends the pair nowhere)."""
     H = W.shape[0]
-    if P.dim() != 3 or P.shape[1:] != (H, 2 * H) or pos.shape != (W.shape[1], H):
-        raise ValueError(f"edge_softmax_sum: shapes W {tuple(W.shape)}, P {tuple(P.shape)}, pos {tuple(pos.shape)} "
-                         f"do not fit W [H, E], P [Ns, H, 2H], pos [E, H]")
+    if P.dim() != 3 or P.shape[1:] != (H, 2 * H) or pos.shape != (W.shape[1], H) or recv.shape != (W.shape[1],):
+        raise ValueError(f"edge_softmax_sum: shapes W {tuple(W.shape)}, P {tuple(P.shape)}, pos {tuple(pos.shape)}, "
+                         f"recv {tuple(recv.shape)} do not fit W [H, E], P [Ns, H, 2H], pos [E, H], recv [E]")
     if not supported(W, P, pos, bs, bv):
         raise ValueError("edge_softmax_sum: expects CPU float32/float64 tensors")
     dt = W.dtype
-    return EdgeSoftmaxSum.apply(W, P.to(dt), pos.to(dt), bs.to(dt), bv.to(dt), perm.contiguous(), ptr.contiguous())
+    return EdgeSoftmaxSum.apply(W, P.to(dt), pos.to(dt), bs.to(dt), bv.to(dt), recv.contiguous().long(), int(k))
 
 
 __all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "PARALLEL_PAIRS"]

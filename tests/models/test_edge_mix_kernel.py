@@ -43,7 +43,7 @@ def _inputs(n, k, ns, H, seed, dtype=torch.float64, sink=False):
 def test_kernel_equals_the_per_pair_reference(sink):
     W, P, pos, bs, bv, idx, inv = _inputs(40, 6, 30, 3, seed=1, sink=sink)   # some receivers get no pair
     assert (inv.counts[:30] == 0).any()
-    got = edge_mix.edge_softmax_sum(W, P, pos, bs, bv, inv.perm, inv.ptr)
+    got = edge_mix.edge_softmax_sum(W, P, pos, bs, bv, inv.target, inv.k)
     torch.testing.assert_close(got, _loop_reference(W, P, pos, bs, bv, idx, 30), rtol=1e-12, atol=1e-12)
     assert (got[inv.counts[:30] == 0] == 0).all()
 
@@ -52,31 +52,33 @@ def test_kernel_equals_the_per_pair_reference(sink):
 def test_kernel_gradients(sink):
     W, P, pos, bs, bv, idx, inv = _inputs(12, 4, 10, 2, seed=2, sink=sink)
     args = [t.requires_grad_() for t in (W, P, pos, bs, bv)]
-    assert torch.autograd.gradcheck(lambda *a: edge_mix.edge_softmax_sum(*a, inv.perm, inv.ptr), args,
+    assert torch.autograd.gradcheck(lambda *a: edge_mix.edge_softmax_sum(*a, inv.target, inv.k), args,
                                     eps=1e-6, atol=1e-8)
 
 
 def test_kernel_threads_split_receivers_without_changing_results(monkeypatch):
     W, P, pos, bs, bv, idx, inv = _inputs(300, 8, 200, 4, seed=3)
     args = [t.clone().requires_grad_() for t in (W, P, pos, bs, bv)]
-    out1 = edge_mix.edge_softmax_sum(*args, inv.perm, inv.ptr)
+    out1 = edge_mix.edge_softmax_sum(*args, inv.target, inv.k)
     g1 = torch.autograd.grad((out1 * out1).sum(), args)
     monkeypatch.setattr(edge_mix, "PARALLEL_PAIRS", 16)
     torch.set_num_threads(2)    # the conftest fixture restores one thread
-    assert len(edge_mix._ranges(inv.ptr.numpy(), 200, 2)) == 2
-    out2 = edge_mix.edge_softmax_sum(*args, inv.perm, inv.ptr)
+    assert len(edge_mix._ranges(300 * 8, 8, 2)) == 2
+    out2 = edge_mix.edge_softmax_sum(*args, inv.target, inv.k)
     g2 = torch.autograd.grad((out2 * out2).sum(), args)
-    torch.testing.assert_close(out2, out1, rtol=0, atol=0)
+    torch.testing.assert_close(out2, out1, rtol=1e-14, atol=1e-14)   # the threads' merge: rounding only
     for a, b in zip(g1, g2):
         torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
 
 
 def test_kernel_rejects_bad_shapes_and_devices():
     W, P, pos, bs, bv, idx, inv = _inputs(5, 3, 4, 2, seed=4)
+    with pytest.raises(ValueError, match="recv \\[E\\]"):
+        edge_mix.edge_softmax_sum(W, P, pos, bs, bv, inv.target[:-1], inv.k)
     with pytest.raises(ValueError, match="P \\[Ns, H, 2H\\]"):
-        edge_mix.edge_softmax_sum(W, P[:, :, :2], pos, bs, bv, inv.perm, inv.ptr)
+        edge_mix.edge_softmax_sum(W, P[:, :, :2], pos, bs, bv, inv.target, inv.k)
     with pytest.raises(ValueError, match="CPU float32/float64"):
-        edge_mix.edge_softmax_sum(W.half(), P, pos, bs, bv, inv.perm, inv.ptr)
+        edge_mix.edge_softmax_sum(W.half(), P, pos, bs, bv, inv.target, inv.k)
 
 
 def _run(mixer, x, nbrs, impl):
