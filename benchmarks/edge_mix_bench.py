@@ -3,8 +3,8 @@
     python benchmarks/edge_mix_bench.py                 # forward of 1 x 10000 events, train step 4 x 5000
     python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --impls torch,kernels
 
-Both paths compute the same function (tests/models/test_edge_mix_kernel.py); only
-``CCMMixer.edge_impl`` differs. Forward (eval, ``torch.inference_mode``) and training
+Both paths compute the same function (tests/models/test_edge_mix_kernel.py, test_score_fold_kernel.py); only
+``CCMMixer.edge_impl`` and ``IntraSet.score_impl`` differ. Forward (eval, ``torch.inference_mode``) and training
 step (forward, cross-entropy, backward, SGD) are timed round-robin with a pykdtree
 k = 64 query on the same 10000 points, so a loaded machine slows all of them alike:
 ``/kd`` is each median over the query's median. Prints the max |difference| of the
@@ -35,13 +35,14 @@ CLOCK = time.perf_counter
 
 
 def set_impl(model, impl: str) -> None:
-    """``torch``: the tensor paths; ``edge``: the edge inter-set kernel only; ``kernels``: that and
-    the score + level-fold kernel (gmnn.ops.score_fold) of every CCM intra-set and transition down."""
+    """``torch``: the tensor paths (main before issue 14's kernels); ``edge``: the edge inter-set
+    kernel forced everywhere, scores on the tensor path; ``kernels``: the defaults (``auto``: both
+    kernels where gmnn.ops.edge_mix.pays says they are faster)."""
     if impl not in IMPLS:
         raise SystemExit(f"--impls: expected names among {IMPLS}, got {impl!r}")
     for m in model.modules():
         if isinstance(m, CCMMixer):
-            m.edge_impl = "torch" if impl == "torch" else "kernel"
+            m.edge_impl = {"torch": "torch", "edge": "kernel", "kernels": "auto"}[impl]
         if isinstance(m, IntraSet):
             m.score_impl = "auto" if impl == "kernels" else "torch"
 

@@ -109,7 +109,8 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     ``impl``: ``kernel`` runs the softmax and sum of every head through
     :func:`gmnn.ops.edge_mix.edge_softmax_sum` (CPU; any H: nothing per edge is
     materialised there); ``torch`` the tensor code below (the reference,
-    and any device); ``auto`` the kernel where it applies.
+    and any device); ``auto`` the kernel where it applies and measured faster
+    (:func:`gmnn.ops.edge_mix.pays`: few heads, i.e. the fine resolutions).
     """
     if impl not in EDGE_IMPLS:
         raise ValueError(f"impl: expected one of {EDGE_IMPLS}, got {impl!r}")
@@ -117,8 +118,9 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     h = weights.shape[0]
     C = values.shape[1]
     inv = nbrs.inverse(k)
-    if impl == "auto" and aggregate is not None and edge_mix.supported(values, weights):
-        impl = "kernel"
+    if impl == "auto":
+        impl = "kernel" if aggregate is not None and edge_mix.supported(values, weights) and edge_mix.pays(h) \
+            else "torch"
     if impl == "kernel":
         # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
         proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, C // h),

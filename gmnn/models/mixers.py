@@ -32,7 +32,7 @@ from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.interset import INTER_SETS, inter_name, mix_weighted_edges
 from gmnn.models.scoring import CCMScore, PairScore, hidden_width
-from gmnn.ops import score_fold
+from gmnn.ops import edge_mix, score_fold
 from gmnn.ops.registries import MIXERS, SCORING
 
 IMPLS = ("fused", "reference", "single")
@@ -153,7 +153,8 @@ class IntraSet(nn.Module):
         self.mask_padding = bool(mask_padding)
         self.chunk_edges = int(chunk_edges)
         # how the ccm score and the level fold run: "auto" (the gmnn.ops.score_fold kernel where it
-        # applies: impl fused, score ccm, CPU) or "torch" (the tensor path); no config key
+        # applies: impl fused, score ccm, CPU, few heads, see gmnn.ops.edge_mix.pays) or "torch"
+        # (the tensor path); "kernel" forces it (tests); no config key
         self.score_impl = "auto"
 
     @property
@@ -161,8 +162,10 @@ class IntraSet(nn.Module):
         return self.levels.k_max
 
     def _use_kernel(self, x: torch.Tensor) -> bool:
+        if self.score_impl == "kernel":
+            return True
         return (self.score_impl == "auto" and self.impl == "fused" and isinstance(self.score, CCMScore)
-                and score_fold.supported(x))
+                and score_fold.supported(x) and edge_mix.pays(self.heads))
 
     def _weights(self, s: torch.Tensor, valid: Optional[torch.Tensor], out=None) -> torch.Tensor:
         if self.impl == "single":

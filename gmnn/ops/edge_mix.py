@@ -33,10 +33,34 @@ from torch.autograd.function import once_differentiable
 
 from gmnn.ops.knn_grid import _executor
 
-_NB = dict(nopython=True, nogil=True, cache=True, fastmath=False)
+# reassoc/contract let LLVM vectorise the head loops; no nnan/ninf (the softmax starts at -inf)
+_NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
 
 # Below this many pairs one thread runs the whole call (thread hand-off costs ~50 us).
 PARALLEL_PAIRS = 1 << 14
+# Most heads for which the kernels beat the tensor code (CPU time, one thread, one CCM block;
+# benchmarks/edge_mix_bench.py): the scalar head loops cost H * H per pair, the tensor code's
+# GEMMs grow better with H. Without gradients: H <= 8 (resolutions 0-1, 1.4-1.9x); with
+# gradients only H <= 4 (resolution 0, 1.1-1.5x), elsewhere the backward lost (0.75-0.9x).
+MAX_HEADS = {False: 8, True: 4}
+
+
+def pays(heads: int) -> bool:
+    """Whether the kernels (this module's and gmnn.ops.score_fold's) are the faster path for
+    ``heads`` heads in the current grad mode."""
+    return heads <= MAX_HEADS[torch.is_grad_enabled()]
+
+
+@numba.jit(**_NB)
+def _project(W, P, e, j, lin):
+    """lin [2H] = sum_h W[h, e] P[j, h, :] (score and value halves of pair e)."""
+    H = W.shape[0]
+    for o in range(2 * H):
+        lin[o] = 0.0
+    for h in range(H):
+        w = W[h, e]
+        for o in range(2 * H):
+            lin[o] += w * P[j, h, o]
 
 
 @numba.jit(**_NB)
@@ -45,17 +69,15 @@ def _forward_rows(W, P, pos, bs, bv, recv, e0, e1, m, den, num):
     receiver j and head o the running maximum m, sum of exp(a - m) den and of exp(a - m) b num."""
     H = W.shape[0]
     ns = P.shape[0]
+    lin = np.empty(2 * H, P.dtype)
     for e in range(e0, e1):
         j = recv[e]
         if j >= ns:   # a sink pair (padded slot): in no receiver's set
             continue
+        _project(W, P, e, j, lin)
         for o in range(H):
-            sa = pos[e, o] + bs[o]
-            sb = bv[o]
-            for h in range(H):
-                w = W[h, e]
-                sa += w * P[j, h, o]
-                sb += w * P[j, h, H + o]
+            sa = lin[o] + pos[e, o] + bs[o]
+            sb = lin[H + o] + bv[o]
             a = sa if sa > 0 else 0.0
             b = sb if sb > 0 else 0.0
             mo = m[j, o]
@@ -76,33 +98,31 @@ def _backward_rows(W, P, pos, bs, bv, recv, m, den, r, gr, e0, e1, gW, gP, gpos,
     [Ns, H, 2H] and gbias [2, H] this thread's own sums. m, den, r: the forward's, merged."""
     H = W.shape[0]
     ns = P.shape[0]
-    ga = np.empty(H, np.float64)
-    gb = np.empty(H, np.float64)
+    g2 = np.empty(2 * H, P.dtype)         # [ga; gb] of the pair
+    lin = np.empty(2 * H, P.dtype)
     for e in range(e0, e1):
         j = recv[e]
         if j >= ns:
             continue
+        _project(W, P, e, j, lin)
         for o in range(H):
-            sa = pos[e, o] + bs[o]
-            sb = bv[o]
-            for h in range(H):
-                w = W[h, e]
-                sa += w * P[j, h, o]
-                sb += w * P[j, h, H + o]
+            sa = lin[o] + pos[e, o] + bs[o]
+            sb = lin[H + o] + bv[o]
             g = gr[j, o] * math.exp((sa if sa > 0 else 0.0) - m[j, o]) / den[j, o]    # gr_j * p_e
-            gb[o] = g if sb > 0 else 0.0                                   # d r / d b_e = p_e
             bval = sb if sb > 0 else 0.0
-            ga[o] = g * (bval - r[j, o]) if sa > 0 else 0.0                # d r / d a_e = p_e (b_e - r)
-            gpos[e, o] = ga[o]
-            gbias[0, o] += ga[o]
-            gbias[1, o] += gb[o]
+            ga = g * (bval - r[j, o]) if sa > 0 else 0.0                   # d r / d a_e = p_e (b_e - r)
+            gb = g if sb > 0 else 0.0                                      # d r / d b_e = p_e
+            g2[o] = ga
+            g2[H + o] = gb
+            gpos[e, o] = ga
+            gbias[0, o] += ga
+            gbias[1, o] += gb
         for h in range(H):
             w = W[h, e]
             acc = 0.0
-            for o in range(H):
-                acc += ga[o] * P[j, h, o] + gb[o] * P[j, h, H + o]
-                gP[j, h, o] += w * ga[o]
-                gP[j, h, H + o] += w * gb[o]
+            for o in range(2 * H):
+                acc += g2[o] * P[j, h, o]
+                gP[j, h, o] += w * g2[o]
             gW[h, e] = acc
 
 
@@ -196,4 +216,4 @@ def edge_softmax_sum(W: torch.Tensor, P: torch.Tensor, pos: torch.Tensor, bs: to
     return EdgeSoftmaxSum.apply(W, P.to(dt), pos.to(dt), bs.to(dt), bv.to(dt), recv.contiguous().long(), int(k))
 
 
-__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "PARALLEL_PAIRS"]
+__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "pays", "PARALLEL_PAIRS", "MAX_HEADS"]

@@ -31,7 +31,8 @@ from torch.autograd.function import once_differentiable
 from gmnn.ops.edge_mix import _run
 from gmnn.ops.knn_grid import _executor  # noqa: F401  (the shared thread pool, via _run)
 
-_NB = dict(nopython=True, nogil=True, cache=True)
+# reassoc/contract let LLVM vectorise the channel loops; no nnan/ninf (masked slots score -inf)
+_NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
 
 # Below this many (query, slot) pairs one thread runs the whole call.
 PARALLEL_PAIRS = 1 << 14
@@ -149,6 +150,7 @@ def _backward_range(member, owner, Wo, bo, idx, valid, use_valid, bounds, lw, go
     P = np.empty(L, np.float64)
     G = np.empty(L, np.float64)
     pl = np.empty((L, K), np.float64)
+    gh = np.empty(d, np.float64)
     for i in range(r0, r1):
         _row_scores(i, member, owner, Wo, bo, idx, valid, use_valid, hid, sc)
         for h in range(H):
@@ -184,17 +186,18 @@ def _backward_range(member, owner, Wo, bo, idx, valid, use_valid, bounds, lw, go
             if use_valid and not valid[i, s]:
                 continue
             j = idx[i, s]
-            for h in range(H):
-                gbo[h] += gs[h, s]
+            for c in range(d):
+                gh[c] = 0.0
+            for h in range(H):   # channel loops innermost: contiguous, vectorised
+                g = gs[h, s]
+                gbo[h] += g
                 for c in range(d):
-                    gWo[h, c] += gs[h, s] * hid[s, c]
+                    gWo[h, c] += g * hid[s, c]
+                    gh[c] += g * Wo[h, c]
             for c in range(d):
                 if hid[s, c] > 0:
-                    g = 0.0
-                    for h in range(H):
-                        g += gs[h, s] * Wo[h, c]
-                    gmember[j, c] += g
-                    gowner[i, c] += g
+                    gmember[j, c] += gh[c]
+                    gowner[i, c] += gh[c]
 
 
 def _row_ranges(n: int, k: int, workers: int):

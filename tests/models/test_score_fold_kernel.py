@@ -116,7 +116,7 @@ def test_intra_set_kernel_equals_the_tensor_path_on_padded_batches(dtype, tol, t
     x = torch.randn(119, 32, dtype=dtype)
     x_dst = x[keep] if transition else x
     res = {}
-    for impl in ("torch", "auto"):
+    for impl in ("torch", "kernel"):
         layer.score_impl = impl
         layer.zero_grad()
         xs = x.clone().requires_grad_()
@@ -124,13 +124,13 @@ def test_intra_set_kernel_equals_the_tensor_path_on_padded_batches(dtype, tol, t
         y = layer(xs, xd, nbrs)
         (y * torch.cos(torch.arange(y.numel(), dtype=dtype)).view_as(y)).sum().backward()
         res[impl] = (y.detach(), xs.grad, {n: p.grad for n, p in layer.named_parameters()})
-    torch.testing.assert_close(res["auto"][0], res["torch"][0], rtol=tol, atol=tol)
-    torch.testing.assert_close(res["auto"][1], res["torch"][1], rtol=tol, atol=tol)
-    assert res["auto"][2].keys() == res["torch"][2].keys()
+    torch.testing.assert_close(res["kernel"][0], res["torch"][0], rtol=tol, atol=tol)
+    torch.testing.assert_close(res["kernel"][1], res["torch"][1], rtol=tol, atol=tol)
+    assert res["kernel"][2].keys() == res["torch"][2].keys()
     for name, g in res["torch"][2].items():
-        torch.testing.assert_close(res["auto"][2][name], g, rtol=tol, atol=tol * 10, msg=name)
+        torch.testing.assert_close(res["kernel"][2][name], g, rtol=tol, atol=tol * 10, msg=name)
     with torch.inference_mode():
         layer.score_impl = "torch"
         want = layer(x, x_dst, nbrs)
-        layer.score_impl = "auto"
+        layer.score_impl = "kernel"
         torch.testing.assert_close(layer(x, x_dst, nbrs), want, rtol=tol, atol=tol)
