@@ -2,13 +2,17 @@
 
     python benchmarks/edge_mix_bench.py                 # forward of 1 x 10000 events, train step 4 x 5000
     python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --impls torch,kernels
+    python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --blocks   # one CCM block per resolution
 
 Both paths compute the same function (tests/models/test_edge_mix_kernel.py, test_score_fold_kernel.py); only
 ``CCMMixer.edge_impl`` and ``IntraSet.score_impl`` differ. Forward (eval, ``torch.inference_mode``) and training
 step (forward, cross-entropy, backward, SGD) are timed round-robin with a pykdtree
 k = 64 query on the same 10000 points, so a loaded machine slows all of them alike:
 ``/kd`` is each median over the query's median. Prints the max |difference| of the
-outputs and of the gradients between the paths as well.
+outputs and of the gradients between the paths as well. ``--blocks``: instead, one
+GMNN block (MixerBlock with CCM) at each resolution's width and node count, training
+forward + backward and eval forward, tensor paths against both kernels forced on (what
+``gmnn.ops.edge_mix.MAX_HEADS`` was chosen from).
 """
 
 from __future__ import annotations
@@ -47,6 +51,41 @@ def set_impl(model, impl: str) -> None:
             m.score_impl = "auto" if impl == "kernels" else "torch"
 
 
+def blocks(repeats: int) -> None:
+    from gmnn.models.neighbourhood import Neighbourhood
+    from gmnn.models.unet import MixerBlock
+
+    print(f"# one CCM block, {torch.get_num_threads()} thread(s), load avg {_load():.1f}, "
+          f"{'CPU' if CLOCK is time.process_time else 'wall'} ms, median of {repeats}")
+    print(f"{'C':>4} {'nodes':>6} {'H':>3} {'train torch':>12} {'kernels':>8} {'eval torch':>11} {'kernels':>8}")
+    for C, n in [(32, 10000), (64, 2500), (128, 625), (256, 156)]:
+        torch.manual_seed(0)
+        pos = torch.rand(n, 3)
+        nb = Neighbourhood.query(pos, torch.zeros(n, dtype=torch.long), 64)
+        nb.inverse(64), nb.rel
+        blk = MixerBlock(C, "ccm", [16, 32, 48, 64], {"norm": "batch"})
+        x = torch.randn(n, C, requires_grad=True)
+
+        def timed(f):
+            f()
+            ts = []
+            for _ in range(repeats):
+                t0 = CLOCK()
+                f()
+                ts.append(CLOCK() - t0)
+            return statistics.median(ts) * 1e3
+
+        row = []
+        for impl in ("torch", "kernel"):
+            blk.mixer.edge_impl = blk.mixer.intra.score_impl = impl
+            blk.train()
+            row.append(timed(lambda: blk(x, nb).sum().backward()))
+            blk.eval()
+            with torch.inference_mode():
+                row.append(timed(lambda: blk(x, nb)))
+        print(f"{C:>4} {n:>6} {C // 8:>3} {row[0]:>12.0f} {row[2]:>8.0f} {row[1]:>11.0f} {row[3]:>8.0f}")
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, default=10000)
@@ -56,9 +95,15 @@ def main(argv=None) -> None:
     p.add_argument("--cpu-time", action="store_true",
                    help="time the process's CPU seconds instead of wall time (steadier on a loaded machine; "
                         "with --threads 1 it is the work done)")
+    p.add_argument("--blocks", action="store_true", help="one CCM block per resolution instead")
     a = p.parse_args(argv)
     global CLOCK
     CLOCK = time.process_time if a.cpu_time else time.perf_counter
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    if a.blocks:
+        blocks(a.repeats)
+        return
     if a.threads:
         torch.set_num_threads(a.threads)
     impls = a.impls.split(",")
