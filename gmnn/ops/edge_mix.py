@@ -179,7 +179,7 @@ class EdgeSoftmaxSum(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, gr):
         W, P, pos, bs, bv, recv, m, den, r = ctx.saved_tensors
-        ns, H = r.shape
+        H = r.shape[1]
         gr = gr.contiguous().to(torch.float64)
         ranges = _ranges(W.shape[1], ctx.k, torch.get_num_threads())
         T = len(ranges)
