@@ -1,7 +1,8 @@
 """Evaluate checkpoints and write the report: ``python evaluate.py ckpt=... [data=...]``
-(config: conf/eval.yaml, docs/evaluation.md). Same as ``python -m gmnn.evaluation``."""
+(config: conf/eval.yaml, docs/evaluation.md). The same command as ``python -m gmnn evaluate``:
+:mod:`gmnn.commands.evaluate`."""
 
-from gmnn.evaluation.__main__ import main
+from gmnn.commands.evaluate import main
 
 if __name__ == "__main__":
     main()

@@ -21,7 +21,6 @@ import statistics
 from collections import defaultdict
 from typing import Callable, Dict, List, Tuple
 
-import torch
 from torch import nn
 from torch.profiler import ProfilerActivity, profile, record_function
 

@@ -1,4 +1,10 @@
-"""Command-line entry point: ``python -m gmnn info`` (also installed as ``gmnn``)."""
+"""Command-line entry point (also installed as ``gmnn``).
+
+``python -m gmnn train|evaluate|predict [overrides]`` runs the Hydra apps of
+:mod:`gmnn.commands` over the packaged configs, with Hydra's own flags
+(``--cfg job``, ``-m``, ``--help``); ``python -m gmnn export`` makes the packaged model;
+``python -m gmnn info`` reports versions and backends.
+"""
 
 from __future__ import annotations
 
@@ -49,6 +55,20 @@ def environment_info() -> dict:
     return info
 
 
+def print_parameters(models: List[str]) -> None:
+    """Per-stage parameter counts of the model configs ``models`` (default: all of conf/model/)."""
+    from hydra.utils import instantiate
+
+    from gmnn.models.summary import format_breakdown
+    from gmnn.training.config import CONFIG_DIR, compose
+
+    for name in models or sorted(p.stem for p in (CONFIG_DIR / "model").glob("*.yaml")):
+        model = instantiate(compose("train", ["data=synthetic", f"model={name}"]).model)  # the 16 ESD classes
+        print(f"## {name} ({type(model).__name__})")
+        print(format_breakdown(model))
+        print()
+
+
 def _print_info(info: dict) -> None:
     print(f"gmnn {info['gmnn']}  python {info['python']}  ({info['platform']})")
     print("packages: " + ", ".join(f"{k} {v}" for k, v in info["packages"].items()))
@@ -67,12 +87,49 @@ def _print_info(info: dict) -> None:
         print(f"warning: gmnn.models failed to import: {info['models_error']}")
 
 
+def run_command(command: str, args: List[str]) -> None:
+    """Run ``command`` (``train``, ``evaluate``, ``predict``) on ``args`` exactly as
+    ``python -m gmnn.commands.<command> args`` would: Hydra reads ``sys.argv``, and
+    Lightning's DDP launcher restarts the other ranks from ``__main__``'s module, which
+    runpy makes the command's own for the call."""
+    import runpy
+
+    saved = sys.argv
+    sys.argv = [f"gmnn {command}", *args]
+    try:
+        runpy.run_module(f"gmnn.commands.{command}", run_name="__main__", alter_sys=True)
+    finally:
+        sys.argv = saved
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="gmnn", description=__doc__)
+    from gmnn.commands import COMMANDS
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in COMMANDS:  # Hydra parses the rest (overrides, --cfg, -m, --help)
+        run_command(argv[0], argv[1:])
+        return 0
+    if argv and argv[0] == "export":  # its own argparse options (--ckpt, --out) and training overrides
+        from gmnn.commands.export import main as export_main
+
+        return export_main(argv[1:])
+    parser = argparse.ArgumentParser(prog="gmnn", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+    for name, what in (("train", "fit a model, then evaluate it (config train; docs/training.md)"),
+                       ("evaluate", "score checkpoints and write the report (config eval; docs/evaluation.md)"),
+                       ("predict", "per-event labels of recordings (config predict; docs/predict.md)")):
+        sub.add_parser(name, help=what + "; Hydra overrides and flags follow", add_help=False)
+    sub.add_parser("export", help="make the packaged pretrained model (docs/predict.md); --help for its options",
+                   add_help=False)
+    p_params = sub.add_parser("params", help="parameters per stage of each model config (conf/model/)")
+    p_params.add_argument("models", nargs="*", help="model config names (default: every one)")
     p_info = sub.add_parser("info", help="report versions, operator backends and threads")
     p_info.add_argument("--json", action="store_true", help="print JSON instead of text")
     args = parser.parse_args(argv)
+    if args.command == "params":
+        print_parameters(args.models)
+        return 0
     if args.command == "info":
         info = environment_info()
         if args.json:

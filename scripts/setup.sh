@@ -2,7 +2,7 @@
 # Set up gmnn on a fresh machine with only Python and the package registries:
 # a virtual environment in .venv with the locked dependencies and gmnn installed editable.
 #
-#   bash scripts/setup.sh                 # dependencies, test tools, loggers, AEDAT4, SLURM launcher
+#   bash scripts/setup.sh                 # dependencies, test and lint tools, loggers, AEDAT4, SLURM launcher
 #   bash scripts/setup.sh --with-cluster  # + torch-cluster (compiled once, ~13 min on 2 cores, then cached)
 #
 # It prints a few lines; pip's own output goes to a log file that is shown (its end)
@@ -42,8 +42,8 @@ fi
 PY="$VENV/bin/python"
 quiet "$PY" -m pip install --upgrade pip setuptools wheel
 echo "setup: installing gmnn (editable) and the locked dependencies of $LOCK: torch (several GB with its CUDA"
-echo "       libraries the first time), torch-geometric, Lightning, Hydra; test tools, loggers, AEDAT4, SLURM launcher"
-quiet "$PY" -m pip install -c "$LOCK" -e ".[test,loggers,aedat,launchers]"
+echo "       libraries the first time), torch-geometric, Lightning, Hydra; test and lint tools, loggers, AEDAT4, SLURM launcher"
+quiet "$PY" -m pip install -c "$LOCK" -e ".[test,lint,loggers,aedat,launchers]"
 
 if [ "$with_cluster" = 1 ]; then
   # pip's own cache does not know which torch a wheel was built against, and a

@@ -1,5 +1,6 @@
-"""Every `python train.py / evaluate.py / predict.py ...` command shown in the docs and the
-README composes: its config groups, options and keys exist (nothing is run)."""
+"""Every `python train.py / evaluate.py / predict.py ...` (or `python -m gmnn train|evaluate|predict`,
+`gmnn train ...`) command shown in the docs and the README composes: its config groups,
+options and keys exist (nothing is run)."""
 
 import re
 import shlex
@@ -12,14 +13,15 @@ from gmnn.training.config import compose
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SCRIPTS = {"train.py": "train", "evaluate.py": "eval", "predict.py": "predict"}
-COMMAND = re.compile(r"^\s*(?:\.venv/bin/)?python (train|evaluate|predict)\.py(.*)$", re.M)
+COMMAND = re.compile(r"^\s*(?:\.venv/bin/)?(?:python (train|evaluate|predict)\.py|(?:python -m )?gmnn (train|evaluate|predict))"
+                     r"(.*)$", re.M)
 
 
 def _commands():
     for page in PAGES:
         for m in COMMAND.finditer(page.read_text()):
-            args = m.group(2).split("#", 1)[0].strip()
-            yield pytest.param(f"{m.group(1)}.py", args, id=f"{page.name}: {m.group(0).strip()[:70]}")
+            args = m.group(3).split("#", 1)[0].strip()
+            yield pytest.param(f"{m.group(1) or m.group(2)}.py", args, id=f"{page.name}: {m.group(0).strip()[:70]}")
 
 
 def _overrides(args: str):

@@ -2,3 +2,5 @@
 
 from gmnn.data.events import DAVIS346, EVENT_DTYPE, UNLABELLED, EventStream, make_events
 from gmnn.data.io import KNOWN_FORMATS, read_events
+
+__all__ = ["DAVIS346", "EVENT_DTYPE", "UNLABELLED", "EventStream", "make_events", "KNOWN_FORMATS", "read_events"]

@@ -33,6 +33,7 @@ from gmnn.data import cache as window_cache
 from gmnn.data import esd
 from gmnn.data.graphs import graph_from_columns, in_channels as graph_in_channels
 from gmnn.data.transforms import EventAugment, build_augment
+from gmnn.data.validation import check_data_root
 from gmnn.registry import DATA_MODULES
 
 log = logging.getLogger(__name__)
@@ -290,13 +291,7 @@ class EventDataModule(L.LightningDataModule):
     # ---- data discovery and cache ------------------------------------------------
     @staticmethod
     def _check_esd_root(root, camera: str = "left") -> Path:
-        if root is None or str(root).strip() in ("", "???"):
-            raise ValueError(f"data.root is required for data.source=esd: the folder holding {ESD_LAYOUT}")
-        path = Path(str(root)).expanduser()
-        if not path.is_dir():
-            raise FileNotFoundError(f"data.root={path}: no such folder; expected {ESD_LAYOUT}")
-        if not any(path.iterdir()):
-            raise FileNotFoundError(f"data.root={path} is empty; expected {ESD_LAYOUT}")
+        path = check_data_root(root, ESD_LAYOUT)
         try:
             found = esd.find_sequences(path, camera=camera)
         except (FileNotFoundError, ValueError) as err:  # its message names the root and the layout

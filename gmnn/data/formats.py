@@ -25,7 +25,7 @@ import logging
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -59,7 +59,7 @@ def stored_h5_meta(attrs: Mapping[str, Any], path) -> Dict[str, Any]:
     if "meta" not in attrs:
         return {}
     try:
-        return json.loads(_attr_str(attrs["meta"]))
+        return json.loads(attr_str(attrs["meta"]))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: attribute 'meta' is not valid JSON ({exc})") from exc
 
@@ -132,8 +132,36 @@ def _json_default(obj):
     return str(obj)  # anything else is kept as its text rather than failing the write
 
 
-def _attr_str(v) -> str:
+def attr_str(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
+
+
+def as_event_packet(packet, what: str = "packet") -> np.ndarray:
+    """A packet as an :data:`EVENT_DTYPE` array (t in µs, p 0/1).
+
+    Accepts an :class:`EventStream`, an ``EVENT_DTYPE`` array, or any structured array
+    with fields x, y, t, p (aliases as in the readers, e.g. ``timestamp``, ``on``,
+    ``polarity``) and optionally label -- what an AEDAT4 driver yields.
+    """
+    if isinstance(packet, EventStream):
+        return packet.events
+    if not isinstance(packet, np.ndarray) or packet.dtype.names is None:
+        raise ValueError(f"{what}: expected a structured array with fields x, y, t, p[, label] or an EventStream, "
+                         f"got {type(packet).__name__}{'' if not isinstance(packet, np.ndarray) else ' of dtype ' + str(packet.dtype)}")
+    if packet.dtype == EVENT_DTYPE:
+        return packet
+    lower = {n.lower(): n for n in packet.dtype.names}
+    cols = {}
+    for c, aliases in FIELD_ALIASES.items():
+        cols[c] = next((lower[a] for a in aliases if a in lower), None)
+    missing = [c for c in ("x", "y", "t", "p") if cols[c] is None]
+    if missing:
+        raise ValueError(f"{what}: fields {list(packet.dtype.names)} lack {missing}; expected x, y, t (µs), p[, label]")
+    ev = empty_events(packet.shape[0])
+    ev["x"], ev["y"], ev["t"] = packet[cols["x"]], packet[cols["y"]], packet[cols["t"]]
+    ev["p"] = (np.asarray(packet[cols["p"]]) > 0).astype(np.int8)
+    ev["label"] = UNLABELLED if cols["label"] is None else packet[cols["label"]]
+    return ev
 
 
 def write_events_h5(path, stream: EventStream, overwrite: bool = False, compression: Optional[str] = "gzip") -> Path:
@@ -200,7 +228,7 @@ def read_h5_events(path, *, sensor_size=None, time_unit: Optional[str] = None, g
         except OSError as exc:
             raise ValueError(f"{path}: cannot read /{group} ({exc}); the file may be truncated") from exc
         attrs = {**dict(g.attrs), **dict(f.attrs)}
-        fmt = _attr_str(attrs.get("format", "hdf5"))
+        fmt = attr_str(attrs.get("format", "hdf5"))
         stored_meta = stored_h5_meta(attrs, path)
         t_offset = int(np.asarray(f["t_offset"][()]).item()) if "t_offset" in f else 0
     if sensor_size is None:
@@ -208,7 +236,7 @@ def read_h5_events(path, *, sensor_size=None, time_unit: Optional[str] = None, g
             sensor_size = tuple(int(v) for v in np.asarray(attrs["sensor_size"]).ravel())
         elif "width" in attrs and "height" in attrs:
             sensor_size = (int(attrs["width"]), int(attrs["height"]))
-    unit = time_unit or _attr_str(attrs.get("time_unit", "us"))
+    unit = time_unit or attr_str(attrs.get("time_unit", "us"))
     if "source" in stored_meta:
         stored_meta["derived_from"] = stored_meta.pop("source")
     stored_meta.pop("time_unit", None)  # the source's unit; this file is in `unit`

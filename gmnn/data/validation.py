@@ -11,6 +11,7 @@ the very message a whole read gives.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 import numpy as np
@@ -129,3 +130,21 @@ def check_time_range(t: np.ndarray, unit: str, source: str, row0: int = 0, t_ref
 
 
 __all__ = ["check_sensor_size", "check_column", "whole", "check_event_columns", "check_time_range", "INT64_LIMIT"]
+
+
+def check_data_root(root, expected: str) -> Path:
+    """The one check of a dataset folder (``data.root``), made by the config checks before a
+    run (:func:`gmnn.training.train.validate_config`) and by the data module alike, so both
+    raise the same error: unset -> ValueError; absent or empty -> FileNotFoundError; a file
+    -> NotADirectoryError. ``expected`` says what the folder should hold."""
+    if root is None or str(root).strip() in ("", "???"):
+        raise ValueError(f"data.root is required: this data source needs the dataset folder; pass "
+                         f"data.root=/path/to/dataset ({expected})")
+    path = Path(str(root)).expanduser()
+    if not path.exists():
+        raise FileNotFoundError(f"data.root: {str(path)!r} does not exist; expected {expected}")
+    if not path.is_dir():
+        raise NotADirectoryError(f"data.root: {str(path)!r} is not a directory; expected {expected}")
+    if not any(path.iterdir()):
+        raise FileNotFoundError(f"data.root: {str(path)!r} is empty; expected {expected}")
+    return path

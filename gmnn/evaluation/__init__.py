@@ -1,5 +1,5 @@
 """Evaluation of trained checkpoints and the report (``python evaluate.py``,
-``python -m gmnn.evaluation``). See docs/evaluation.md."""
+``python -m gmnn evaluate``). See docs/evaluation.md."""
 
 from gmnn.evaluation.evaluate import evaluate, evaluate_checkpoints, evaluate_model
 

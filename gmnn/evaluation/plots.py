@@ -16,6 +16,7 @@ from typing import List
 import numpy as np
 
 from gmnn.atomic import atomic_output
+from gmnn.evaluation.factors import FACTOR_TITLES, natural_key
 
 
 def _plt():
@@ -44,7 +45,6 @@ def _save(fig, path: Path) -> str:
 
 
 def plot_conditions(results, split: str, path: Path):
-    from gmnn.evaluation.report import FACTOR_TITLES, _natural
 
     factors = [f for f in FACTOR_TITLES if any(f in r.splits.get(split, {}).get("conditions", {}) for r in results)]
     if not factors:
@@ -54,7 +54,7 @@ def plot_conditions(results, split: str, path: Path):
     fig.subplots_adjust(hspace=0.45, wspace=0.3)
     width = 0.8 / max(1, len(results))
     for j, f in enumerate(factors):
-        values = sorted({v for r in results for v in r.splits.get(split, {}).get("conditions", {}).get(f, {})}, key=_natural)
+        values = sorted({v for r in results for v in r.splits.get(split, {}).get("conditions", {}).get(f, {})}, key=natural_key)
         x = np.arange(len(values))
         for row, metric in enumerate(("miou", "acc")):
             ax = axes[row, j]

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 from gmnn.atomic import write_text_atomic
+from gmnn.evaluation.factors import FACTOR_TITLES, natural_key
 
 # The paper's numbers (Kachole et al., CVPRW 2023), shown beside ours and labelled as such.
 PAPER_OBJECTS = {"GMNN": {"known": {"miou": 78.32, "acc": 96.91}, "unknown": {"miou": 66.05, "acc": 89.91}}}
@@ -32,13 +33,6 @@ PAPER_TIMING = {  # ms per graph over 40 graphs: sequential (mean, std), batched
     "GTNN": {"sequential_ms": 96.0, "sequential_ms_std": None, "batched_ms_per_graph": 1.35},
 }
 PAPER_NAME = {"gmnn": "GMNN", "gtnn": "GTNN"}
-FACTOR_TITLES = {
-    "n_objects": "number of objects",
-    "lighting": "lighting",
-    "motion": "motion",
-    "speed": "speed",
-    "height_cm": "camera height (cm)",
-}
 
 
 # -- formatting ---------------------------------------------------------------------------
@@ -148,7 +142,7 @@ def table_conditions(results):
             continue
         parts.append(f"#### {split} objects")
         for f in factors:
-            values = sorted({v for r in results for v in r.splits.get(split, {}).get("conditions", {}).get(f, {})}, key=_natural)
+            values = sorted({v for r in results for v in r.splits.get(split, {}).get("conditions", {}).get(f, {})}, key=natural_key)
             header = [FACTOR_TITLES.get(f, f), "windows"] + [f"{r.name} {m}" for r in results for m in ("mIoU", "Acc")]
             rows = []
             for v in values:
@@ -169,13 +163,6 @@ def table_conditions(results):
         parts.append("_The data carried no recording conditions._")
     csv_header = ["model", "split", "factor", "value", "num_windows", "num_objects", "miou", "acc", "oa"]
     return "\n\n".join(parts), _csv_text(csv_header, csv_rows)
-
-
-def _natural(v: str):
-    try:
-        return (0, float(v), "")
-    except ValueError:
-        return (1, 0.0, v)
 
 
 def _models(results):

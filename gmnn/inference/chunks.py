@@ -20,7 +20,7 @@ import numpy as np
 
 from gmnn._optional import require
 from gmnn.data.events import DAVIS346, UNLABELLED, EventStream, empty_events
-from gmnn.data.formats import FIELD_ALIASES, _attr_str, pick_field, stored_h5_meta
+from gmnn.data.formats import FIELD_ALIASES, attr_str, pick_field, stored_h5_meta
 from gmnn.data.timeunits import TO_US, normalise_unit, to_relative_us
 from gmnn.data.validation import check_column, check_event_columns, check_sensor_size, check_time_range
 
@@ -106,13 +106,13 @@ def open_h5_recording(path, chunk_size: int = DEFAULT_CHUNK, sensor_size=None, g
         raise ValueError(f"{path}: not a readable HDF5 file ({exc})") from exc
     with f:
         g, names, n, attrs = _h5_layout(f, path, group)
-        unit = normalise_unit(_attr_str(attrs.get("time_unit", "us")), allow_auto=False, name=f"{path}: attribute time_unit")
+        unit = normalise_unit(attr_str(attrs.get("time_unit", "us")), allow_auto=False, name=f"{path}: attribute time_unit")
         meta = stored_h5_meta(attrs, path)
         t_offset = int(np.asarray(f["t_offset"][()]).item()) if "t_offset" in f else 0
         if n == 0:
             raise ValueError(f"{path}: no events (empty stream)")
         t_first, t_end = _check_end_times(g, names["t"], n, chunk_size, unit, source)
-        fmt = "gmnn-events" if _attr_str(attrs.get("format", "")) == "gmnn-events" else "hdf5"
+        fmt = "gmnn-events" if attr_str(attrs.get("format", "")) == "gmnn-events" else "hdf5"
     w, h = _sensor_from_attrs(attrs, sensor_size, source)
     rel, t0_us = to_relative_us(np.asarray([t_first, t_end]), unit)
     if "source" in meta:

@@ -23,7 +23,8 @@ import torch
 
 from gmnn.data.events import DAVIS346, EventStream
 from gmnn.data.graphs import graph_from_columns
-from gmnn.inference.streaming import Prediction, StreamEngine, as_event_packet
+from gmnn.data.formats import as_event_packet
+from gmnn.inference.streaming import Prediction, StreamEngine
 
 DEFAULT_WINDOW_MS = 100.0
 DEFAULT_N_MAX = 10000

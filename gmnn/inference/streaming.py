@@ -35,8 +35,8 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from gmnn.data.events import EVENT_DTYPE, UNLABELLED, EventStream, empty_events
-from gmnn.data.formats import FIELD_ALIASES
+from gmnn.data.events import UNLABELLED, empty_events
+from gmnn.data.formats import as_event_packet  # noqa: F401  (re-exported: it lived here)
 from gmnn.data.graphs import check_subsample, kept_indices
 
 RULES = ("latest", "mean")
@@ -87,34 +87,6 @@ class Prediction:
         """The results of the events ``index`` (slice, indices or mask)."""
         return Prediction(self.labels[index], self.scores[index], self.window[index], self.window_start_us[index],
                           self.kept[index], None if self.probs is None else self.probs[index])
-
-
-def as_event_packet(packet, what: str = "packet") -> np.ndarray:
-    """A packet as an :data:`EVENT_DTYPE` array (t in µs, p 0/1).
-
-    Accepts an :class:`EventStream`, an ``EVENT_DTYPE`` array, or any structured array
-    with fields x, y, t, p (aliases as in the readers, e.g. ``timestamp``, ``on``,
-    ``polarity``) and optionally label -- what an AEDAT4 driver yields.
-    """
-    if isinstance(packet, EventStream):
-        return packet.events
-    if not isinstance(packet, np.ndarray) or packet.dtype.names is None:
-        raise ValueError(f"{what}: expected a structured array with fields x, y, t, p[, label] or an EventStream, "
-                         f"got {type(packet).__name__}{'' if not isinstance(packet, np.ndarray) else ' of dtype ' + str(packet.dtype)}")
-    if packet.dtype == EVENT_DTYPE:
-        return packet
-    lower = {n.lower(): n for n in packet.dtype.names}
-    cols = {}
-    for c, aliases in FIELD_ALIASES.items():
-        cols[c] = next((lower[a] for a in aliases if a in lower), None)
-    missing = [c for c in ("x", "y", "t", "p") if cols[c] is None]
-    if missing:
-        raise ValueError(f"{what}: fields {list(packet.dtype.names)} lack {missing}; expected x, y, t (µs), p[, label]")
-    ev = empty_events(packet.shape[0])
-    ev["x"], ev["y"], ev["t"] = packet[cols["x"]], packet[cols["y"]], packet[cols["t"]]
-    ev["p"] = (np.asarray(packet[cols["p"]]) > 0).astype(np.int8)
-    ev["label"] = UNLABELLED if cols["label"] is None else packet[cols["label"]]
-    return ev
 
 
 def _nearest(kept_xy: np.ndarray, query_xy: np.ndarray) -> np.ndarray:

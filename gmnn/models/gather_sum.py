@@ -10,11 +10,13 @@ gather in row chunks of bounded size:
 * grad_values = the transposed products, as one index_add per chunk;
 * grad_w[h, i, s] = <grad_out[i, h], values[idx[i, s], h]> from the chunk's gather.
 
-It saves only values, idx and w. Results equal :func:`gmnn.models.mixers.weighted_gather`
+It saves only values, idx and w. Results equal :func:`weighted_gather`
 up to float summation order (tests: tests/models/test_gather_sum.py).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import torch
 from torch.autograd.function import once_differentiable
@@ -24,11 +26,69 @@ from torch.autograd.function import once_differentiable
 CHUNK_ELEMENTS = 1 << 22
 
 
+# -- the forward: weighted gather-sum, dense or as sparse-CSR products -------------------------------------------------------------------
+# Weights are head-major, [H, n, k]; head h owns the channels h*C/H ... (h+1)*C/H - 1.
+def weighted_gather(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """out[i] = sum_s weights[h, i, s] * values[idx[i, s]] (head h's channels).
+
+    values [Ns, C], idx [n, k], weights [H, n, k] -> [n, C]. Differentiable;
+    gathers [H, n*k, C/H] and contracts k with one batched product.
+    """
+    n, k = idx.shape
+    h = weights.shape[0]
+    ns, c_all = values.shape
+    g = values.view(ns, h, -1).transpose(0, 1).index_select(1, idx.reshape(-1)).view(h, n, k, -1)
+    out = torch.matmul(weights.unsqueeze(2), g).squeeze(2)          # [H, n, C/H]
+    return out.transpose(0, 1).reshape(n, c_all)
+
+
+def csr_index(t: torch.Tensor) -> torch.Tensor:
+    # MKL's sparse kernels take int32 indices; int64 ones are converted on every call
+    return t.to(torch.int32) if t.numel() < 2**31 else t
+
+
+def _sparse_csr(crow, col, vals, size):
+    with warnings.catch_warnings():  # "sparse CSR support is in beta"
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.sparse_csr_tensor(crow, col, vals, size)
+
+
+def csr_heads(crow: torch.Tensor, col: torch.Tensor, w: torch.Tensor, values: torch.Tensor,
+               n_rows: int) -> torch.Tensor:
+    """out[r, head h] = sum over CSR row r of w[h, e] * values[col[e], head h]; w [H, E]."""
+    ns, c_all = values.shape
+    h = w.shape[0]
+    v = values.view(ns, h, -1).transpose(0, 1).contiguous()  # [H, Ns, C/H]
+    out = values.new_empty(h, n_rows, c_all // h)
+    for head in range(h):
+        out[head] = _sparse_csr(crow, col, w[head], (n_rows, ns)) @ v[head]
+    return out.transpose(0, 1).reshape(n_rows, c_all)
+
+
+def csr_weighted_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Same as :func:`weighted_gather` as sparse-CSR x dense products.
+
+    Never materialises the [n, k, C] gather (5-15x faster on CPU at N = 10000,
+    k = 64); used without gradients, where nothing needs its backward. Few
+    heads: one product per head; many heads (coarse stages): one product with
+    a block matrix whose rows are (query, head) and columns (source, head).
+    """
+    n, k = idx.shape
+    h = weights.shape[0]
+    if h <= 16:
+        crow = csr_index(torch.arange(0, n * k + 1, k, device=idx.device))
+        return csr_heads(crow, csr_index(idx.reshape(-1)), weights.reshape(h, n * k), values, n)
+    ns, c_all = values.shape
+    heads = torch.arange(h, device=idx.device).view(1, h, 1)
+    col = csr_index((idx.unsqueeze(1) * h + heads).reshape(-1))           # [(n, h, k)]
+    crow = csr_index(torch.arange(0, n * h * k + 1, k, device=idx.device))
+    a = _sparse_csr(crow, col, weights.transpose(0, 1).reshape(-1), (n * h, ns * h))
+    return (a @ values.reshape(ns * h, -1)).view(n, c_all)
+
+
 class GatherSum(torch.autograd.Function):
     @staticmethod
     def forward(ctx, values, idx, weights):
-        from gmnn.models.mixers import csr_weighted_sum
-
         ctx.save_for_backward(values, idx, weights)
         with torch.no_grad():
             return csr_weighted_sum(values, idx, weights)
@@ -66,4 +126,4 @@ def gather_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -
     return GatherSum.apply(values, idx, weights)
 
 
-__all__ = ["gather_sum", "GatherSum", "CHUNK_ELEMENTS"]
+__all__ = ["gather_sum", "GatherSum", "CHUNK_ELEMENTS", "weighted_gather", "csr_weighted_sum", "csr_heads", "csr_index"]

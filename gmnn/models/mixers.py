@@ -20,13 +20,12 @@ Mixer contract (what a plugin registers, see docs/models.md)::
 
 from __future__ import annotations
 
-import warnings
-from typing import List, Optional, Sequence
+from typing import Optional, Sequence
 
 import torch
 from torch import nn
 
-from gmnn.models.gather_sum import gather_sum
+from gmnn.models.gather_sum import csr_heads, csr_index, csr_weighted_sum, gather_sum, weighted_gather  # noqa: F401  (csr_weighted_sum, weighted_gather: re-exported)
 from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
@@ -38,66 +37,7 @@ IMPLS = ("fused", "reference", "single")
 AGGREGATIONS = ("auto", "gather", "csr", "recompute")
 
 
-# -- weighted gather-sum -------------------------------------------------------------------
-# Weights are head-major, [H, n, k]; head h owns the channels h*C/H ... (h+1)*C/H - 1.
-def weighted_gather(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """out[i] = sum_s weights[h, i, s] * values[idx[i, s]] (head h's channels).
-
-    values [Ns, C], idx [n, k], weights [H, n, k] -> [n, C]. Differentiable;
-    gathers [H, n*k, C/H] and contracts k with one batched product.
-    """
-    n, k = idx.shape
-    h = weights.shape[0]
-    ns, c_all = values.shape
-    g = values.view(ns, h, -1).transpose(0, 1).index_select(1, idx.reshape(-1)).view(h, n, k, -1)
-    out = torch.matmul(weights.unsqueeze(2), g).squeeze(2)          # [H, n, C/H]
-    return out.transpose(0, 1).reshape(n, c_all)
-
-
-def _csr_index(t: torch.Tensor) -> torch.Tensor:
-    # MKL's sparse kernels take int32 indices; int64 ones are converted on every call
-    return t.to(torch.int32) if t.numel() < 2**31 else t
-
-
-def _sparse_csr(crow, col, vals, size):
-    with warnings.catch_warnings():  # "sparse CSR support is in beta"
-        warnings.simplefilter("ignore", UserWarning)
-        return torch.sparse_csr_tensor(crow, col, vals, size)
-
-
-def _csr_heads(crow: torch.Tensor, col: torch.Tensor, w: torch.Tensor, values: torch.Tensor,
-               n_rows: int) -> torch.Tensor:
-    """out[r, head h] = sum over CSR row r of w[h, e] * values[col[e], head h]; w [H, E]."""
-    ns, c_all = values.shape
-    h = w.shape[0]
-    v = values.view(ns, h, -1).transpose(0, 1).contiguous()  # [H, Ns, C/H]
-    out = values.new_empty(h, n_rows, c_all // h)
-    for head in range(h):
-        out[head] = _sparse_csr(crow, col, w[head], (n_rows, ns)) @ v[head]
-    return out.transpose(0, 1).reshape(n_rows, c_all)
-
-
-def csr_weighted_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Same as :func:`weighted_gather` as sparse-CSR x dense products.
-
-    Never materialises the [n, k, C] gather (5-15x faster on CPU at N = 10000,
-    k = 64); used without gradients, where nothing needs its backward. Few
-    heads: one product per head; many heads (coarse stages): one product with
-    a block matrix whose rows are (query, head) and columns (source, head).
-    """
-    n, k = idx.shape
-    h = weights.shape[0]
-    if h <= 16:
-        crow = _csr_index(torch.arange(0, n * k + 1, k, device=idx.device))
-        return _csr_heads(crow, _csr_index(idx.reshape(-1)), weights.reshape(h, n * k), values, n)
-    ns, c_all = values.shape
-    heads = torch.arange(h, device=idx.device).view(1, h, 1)
-    col = _csr_index((idx.unsqueeze(1) * h + heads).reshape(-1))           # [(n, h, k)]
-    crow = _csr_index(torch.arange(0, n * h * k + 1, k, device=idx.device))
-    a = _sparse_csr(crow, col, weights.transpose(0, 1).reshape(-1), (n * h, ns * h))
-    return (a @ values.reshape(ns * h, -1)).view(n, c_all)
-
-
+# -- weighted gather-sum (gmnn.models.gather_sum) ------------------------------------------
 def _no_grad_needed(*tensors: torch.Tensor) -> bool:
     return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
 
@@ -282,7 +222,7 @@ class InverseMixing(nn.Module):
         h = t.shape[0]
         key = ("inverse_csr", k)
         if key not in nbrs.cache:
-            nbrs.cache[key] = (_csr_index(inv.ptr), _csr_index(torch.div(inv.perm, k, rounding_mode="floor")))
+            nbrs.cache[key] = (csr_index(inv.ptr), csr_index(torch.div(inv.perm, k, rounding_mode="floor")))
         crow, col = nbrs.cache[key]
         offsets = inv.ptr.unsqueeze(0).expand(h, -1)
         ts = t.index_select(1, inv.perm)                                        # [H, E] by receiver
@@ -293,7 +233,7 @@ class InverseMixing(nn.Module):
             gmax = torch.segment_reduce(ts, "max", offsets=offsets, axis=1, unsafe=True)
             ex = (ts - gmax.index_select(1, inv.sorted_target)).exp_()
             den = torch.segment_reduce(ex, "sum", offsets=offsets, axis=1, unsafe=True)
-        num = _csr_heads(crow, col, ex, messages, crow.numel() - 1)              # [S, C]
+        num = csr_heads(crow, col, ex, messages, crow.numel() - 1)              # [S, C]
         s_, c_all = num.shape
         den = den.clamp_min(tiny).t().unsqueeze(2)                              # empty groups: 0 / tiny = 0
         return (num.view(s_, h, -1) / den).view(s_, c_all)

@@ -18,7 +18,7 @@ from torch import nn
 
 from gmnn.models.heads import SegmentationHead
 from gmnn.models.unet import UNet
-from gmnn.ops._checks import check_batch, check_pos
+from gmnn.ops.checks import check_batch, check_pos
 from gmnn.registry import import_user_modules
 
 

@@ -41,16 +41,3 @@ def format_breakdown(model: nn.Module) -> str:
     lines += [f"{n:<{width}}  {c:>10,}  {100.0 * c / max(total, 1):5.1f}%" for n, c in rows]
     lines.append(f"{'total':<{width}}  {total:>10,}")
     return "\n".join(lines)
-
-
-def main() -> None:  # pragma: no cover - a printing helper: python -m gmnn.models.summary
-    from gmnn.models import VARIANTS
-
-    for name, cls in VARIANTS.items():
-        print(f"## {name} ({cls.__name__})")
-        print(format_breakdown(cls()))
-        print()
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

@@ -25,7 +25,7 @@ from gmnn.models.layers import EdgeNorm, LinearUnit, check_channels, heads_for, 
 from gmnn.models.levels import LevelWeights
 from gmnn.models.mixers import IntraSet, InverseMixing
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.ops._checks import check_ratio
+from gmnn.ops.checks import check_ratio
 from gmnn.ops.registries import SAMPLERS
 from gmnn.registry import Registry
 

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from gmnn import _optional
-from gmnn.ops._checks import check_batch, check_k, check_pos
+from gmnn.ops.checks import check_batch, check_k, check_pos
 from gmnn.ops.registries import KNN
 from gmnn.registry import RegistryError
 

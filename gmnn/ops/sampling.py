@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from gmnn import _optional
-from gmnn.ops._checks import check_batch, check_pos, check_ratio
+from gmnn.ops.checks import check_batch, check_pos, check_ratio
 from gmnn.ops.registries import SAMPLERS
 
 __all__ = ["fps", "num_samples", "fpsample_height"]

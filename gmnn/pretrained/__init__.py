@@ -4,7 +4,7 @@
 ``evaluate.py ckpt=pretrained`` resolve the name here to the packaged file and then
 load it with the normal safe loader (:func:`gmnn.training.checkpoint.load_model`),
 like any other checkpoint. The file is the default object-vs-background GMNN
-(``python train.py``) in fp16, written by ``python -m gmnn.training.export``
+(``python train.py``) in fp16, written by ``python -m gmnn export``
 (docs/predict.md, docs/results.md).
 """
 
@@ -16,7 +16,7 @@ from typing import Union
 
 PRETRAINED_NAME = "pretrained"
 PRETRAINED_FILE = "gmnn_object_vs_background.ckpt"
-MAKE_COMMAND = "python -m gmnn.training.export"
+MAKE_COMMAND = "python -m gmnn export"
 
 
 def pretrained_path() -> Path:
@@ -30,7 +30,7 @@ def resolve_checkpoint(spec: Union[str, os.PathLike]) -> Path:
     An existing file or folder named ``pretrained`` in the working directory wins over
     the name (a path is never shadowed). Raises FileNotFoundError naming the command
     that makes the packaged file when it is missing (a source checkout before
-    ``python -m gmnn.training.export`` has run).
+    ``python -m gmnn export`` has run).
     """
     p = Path(spec)
     if str(spec) != PRETRAINED_NAME or p.exists():

@@ -1,6 +1,8 @@
 """Where the Hydra config tree lives, and composing it without ``@hydra.main``.
 
-The tree is the repository's ``conf/`` folder (``GMNN_CONFIG_DIR`` points elsewhere).
+The tree ships inside the package, ``gmnn/conf/`` (the repository's top-level ``conf`` is
+a link to it, the user's view), so an installed wheel has its configs wherever it is run
+from; ``GMNN_CONFIG_DIR`` points elsewhere.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import uuid
 from pathlib import Path
 from typing import Optional, Sequence
 
-CONFIG_DIR = Path(os.environ.get("GMNN_CONFIG_DIR") or Path(__file__).resolve().parents[2] / "conf")
+CONFIG_DIR = Path(os.environ.get("GMNN_CONFIG_DIR") or Path(__file__).resolve().parents[1] / "conf")
 
 _RUN_ID = uuid.uuid4().hex[:6]
 

@@ -1,7 +1,7 @@
-"""``train(cfg) -> dict``: the whole training run, as a plain function.
+"""``fit(cfg)``: the training run, as a plain function.
 
-``train.py`` at the repository root is a thin ``@hydra.main`` over this function, and
-tests call it with a config from Hydra's compose API. Everything that can be wrong in
+The train command (:mod:`gmnn.commands.train`: ``python -m gmnn train``, ``train.py``)
+calls it and then evaluates; tests call it with a config from Hydra's compose API. Everything that can be wrong in
 the config (unknown optimiser, missing data root, checkpoint of another variant, ...)
 is checked by :func:`validate_config` before any data is loaded or step is taken.
 """
@@ -12,7 +12,7 @@ import logging
 import os
 import warnings
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, NamedTuple, Optional
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError, OmegaConfBaseException
@@ -44,21 +44,16 @@ def model_variant(cfg: DictConfig) -> str:
 
 def check_data_root(data_cfg: DictConfig) -> None:
     """A data config with a ``root`` to read from must point at an existing, non-empty
-    directory. The synthetic source writes its root itself, so it is not checked."""
+    directory (:func:`gmnn.data.validation.check_data_root`, the data module's own check).
+    The synthetic source writes its root itself, so it is not checked."""
+    from gmnn.data.datamodule import ESD_LAYOUT
+    from gmnn.data.validation import check_data_root as check_root
+
     if OmegaConf.is_missing(data_cfg, "root"):  # "???" in the YAML (False for an absent key)
-        raise ValueError("data.root: this data source needs the dataset folder; pass data.root=/path/to/dataset")
-    if "root" not in data_cfg or data_cfg.get("source") == "synthetic":
+        check_root(None, ESD_LAYOUT)
+    if "root" not in data_cfg or data_cfg.get("source") == "synthetic" or data_cfg.root is None:
         return
-    root = data_cfg.root
-    if root is None:
-        return
-    p = Path(str(root)).expanduser()
-    if not p.exists():
-        raise FileNotFoundError(f"data.root: {str(p)!r} does not exist")
-    if not p.is_dir():
-        raise NotADirectoryError(f"data.root: {str(p)!r} is not a directory")
-    if not any(p.iterdir()):
-        raise ValueError(f"data.root: {str(p)!r} is empty; expected the dataset's folders (e.g. ESD-1/, ESD-2/)")
+    check_root(data_cfg.root, ESD_LAYOUT)
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -285,11 +280,20 @@ def prepare_run(cfg: DictConfig) -> Path:
     return out
 
 
-def train(cfg: DictConfig, out: Optional[Path] = None) -> Dict[str, Any]:
-    """Fit the configured model, then (unless ``evaluate: false``) evaluate it on the report's
-    splits (val, known = test_known, unknown) and write the report. Returns a dict with ``output_dir``,
-    ``best_checkpoint``, ``last_checkpoint``, ``metrics`` (last logged values) and, when
-    evaluated, ``report`` (paths of the report files) and ``evaluation`` (its numbers).
+class Fitted(NamedTuple):
+    """What :func:`fit` returns: the run's numbers and paths, the data module it built (the
+    evaluation after training reuses it) and whether this process is rank zero."""
+
+    result: Dict[str, Any]
+    datamodule: Any
+    is_global_zero: bool
+
+
+def fit(cfg: DictConfig, out: Optional[Path] = None) -> Fitted:
+    """Fit the configured model. ``result`` holds ``output_dir``, ``variant``,
+    ``best_checkpoint``, ``last_checkpoint``, ``metrics`` (last logged values),
+    ``global_step`` and ``epoch``. The evaluation after it (``evaluate: true``) is the train
+    command's (:func:`gmnn.commands.train.train`): training does not import evaluation.
     ``out``: the folder :func:`prepare_run` returned (it is called here otherwise)."""
     import lightning.pytorch as pl
 
@@ -336,16 +340,7 @@ def train(cfg: DictConfig, out: Optional[Path] = None) -> Dict[str, Any]:
         "global_step": step,
         "epoch": epoch,
     }
-    if cfg.get("evaluate", True) and trainer.is_global_zero:
-        if not best:
-            raise RuntimeError(f"training wrote no checkpoint under {out / 'checkpoints'}; cannot evaluate (set evaluate=false)")
-        from gmnn.evaluation.evaluate import evaluate_checkpoints
-
-        report_cfg = OmegaConf.to_container(cfg.report, resolve=True) if cfg.get("report") else {}
-        ev = evaluate_checkpoints([best], datamodule=datamodule, report_cfg=report_cfg, out_dir=out / "report", names=[module.hparams.variant])
-        result["report"] = ev["files"]
-        result["evaluation"] = ev["summary"]
-    return result
+    return Fitted(result, datamodule, bool(trainer.is_global_zero))
 
 
-__all__ = ["train", "prepare_run", "validate_config", "claim_output_dir", "model_variant", "check_data_root", "output_dir_of", "build_module", "num_classes_of"]
+__all__ = ["fit", "Fitted", "prepare_run", "validate_config", "claim_output_dir", "model_variant", "check_data_root", "output_dir_of", "build_module", "num_classes_of"]

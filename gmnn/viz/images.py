@@ -12,12 +12,11 @@ from typing import Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from gmnn.data.events import DAVIS346, UNLABELLED, EventStream
+from gmnn.data.formats import as_event_packet
 from gmnn.viz.colors import label_colors, legend_entries
 
 
 def _events_and_size(events, sensor_size) -> Tuple[np.ndarray, Tuple[int, int]]:
-    from gmnn.inference.streaming import as_event_packet
-
     if isinstance(events, EventStream):
         return events.events, tuple(sensor_size or events.sensor_size)
     return as_event_packet(events, "events"), tuple(sensor_size or DAVIS346)

@@ -39,7 +39,7 @@ def kappa(pred, truth):
 
 def test_packaged_file_is_small_fp16_and_loads_with_the_safe_loader():
     path = pretrained_path()
-    assert path.name == PRETRAINED_FILE and path.is_file(), "make it with python -m gmnn.training.export"
+    assert path.name == PRETRAINED_FILE and path.is_file(), "make it with python -m gmnn export"
     assert path.stat().st_size <= MAX_BYTES
     ckpt = torch.load(path, weights_only=True)
     floats = {v.dtype for v in ckpt["state_dict"].values() if v.is_floating_point()}

@@ -51,7 +51,7 @@ def test_train_py_checkpoint_through_predict_cli(tmp_path):
     """The whole path: train() from the Hydra config, then predict.py's run() with plots."""
     from gmnn.inference.cli import run
     from gmnn.training.config import compose
-    from gmnn.training.train import train
+    from gmnn.commands.train import train
 
     ov = ["model=gmnn", "data=synthetic", f"data.root={tmp_path / 'data'}", f"data.cache_dir={tmp_path / 'cache'}",
           "data.synthetic.n_train=2", "data.synthetic.n_test=1", "data.synthetic.duration_s=0.2", "data.n_max=256",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
-from torch_geometric.data import Batch, Data
+from torch_geometric.data import Batch
 
 from gmnn.data.events import EVENT_DTYPE
 from gmnn.data.graphs import events_to_graph

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 from gmnn.models import GMNN, GTNN, VARIANTS, PointMixerNet, SegmentationNet, count_parameters
 from gmnn.models.summary import format_breakdown, parameter_breakdown
 
-from models_testutil import CONF, TINY, batch_of, graph, model_yaml as _yaml, randomise_norms
+from models_testutil import TINY, batch_of, graph, model_yaml as _yaml, randomise_norms
 
 CLASSES = {"gmnn": GMNN, "pointmixer": PointMixerNet, "gtnn": GTNN}
 

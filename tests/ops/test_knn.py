@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-knn_mod = importlib.import_module("gmnn.ops.knn")  # the attribute gmnn.ops.knn is the function
 from gmnn.ops import KNN, knn, knn_levels
 from gmnn.ops.knn import get_default_backend, resolve_backend, set_default_backend
+
+knn_mod = importlib.import_module("gmnn.ops.knn")  # the attribute gmnn.ops.knn is the function
 
 OPTIONAL_BACKENDS = ("grid", "pykdtree", "scipy", "torch_cluster")
 ALL_BACKENDS = sorted(set(KNN.names()) | set(KNN.unavailable()) | set(OPTIONAL_BACKENDS))

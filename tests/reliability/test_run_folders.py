@@ -6,7 +6,8 @@ import pytest
 
 from gmnn_training_stubs import stub_overrides
 from gmnn.training.config import compose
-from gmnn.training.train import claim_output_dir, train
+from gmnn.commands.train import train
+from gmnn.training.train import claim_output_dir
 
 
 def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path):

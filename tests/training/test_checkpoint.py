@@ -8,7 +8,7 @@ import torch
 from gmnn_training_stubs import stub_overrides
 from gmnn.training.checkpoint import load_model, read_checkpoint
 from gmnn.training.config import compose
-from gmnn.training.train import train
+from gmnn.commands.train import train
 
 STOP = "+callbacks.stop={_target_:gmnn_training_stubs.StopAfterEpochs,epochs:1}"
 

@@ -118,7 +118,7 @@ def test_bad_data_roots(tmp_path):
         validate_config(compose("train", ["data=esd", "output_dir=x"]))
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(ValueError, match="is empty"):
+    with pytest.raises(FileNotFoundError, match="is empty"):  # as the data module says it
         validate_config(compose("train", ["data=esd", f"data.root={empty}", "output_dir=x"]))
     with pytest.raises(FileNotFoundError, match="does not exist"):
         validate_config(compose("train", ["data=esd", f"data.root={tmp_path / 'nope'}", "output_dir=x"]))

@@ -25,7 +25,7 @@ REPO = HERE.parents[1]
 CHILD = r"""
 import json, sys
 from gmnn.training.config import compose
-from gmnn.training.train import train
+from gmnn.commands.train import train
 
 if __name__ == "__main__":  # ddp_spawn re-imports the main module
     result = train(compose("train", json.loads(sys.argv[1])))

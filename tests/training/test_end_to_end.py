@@ -10,7 +10,7 @@ import torch
 
 from gmnn.evaluation.reference import REFERENCE_NAME
 from gmnn.training.config import compose
-from gmnn.training.train import train
+from gmnn.commands.train import train
 
 
 def tiny_overrides(tmp, variant, run_name, extras=True):

@@ -1,4 +1,4 @@
-# Config of `python evaluate.py` / `python -m gmnn.evaluation` (see docs/evaluation.md).
+# Config of `python evaluate.py` / `python -m gmnn evaluate` (see docs/evaluation.md).
 #   python evaluate.py ckpt=outputs/2025-01-01/12-00-00/checkpoints/last.ckpt
 #   python evaluate.py ckpt=[a.ckpt,b.ckpt,c.ckpt] out_dir=reports/compare
 #   python evaluate.py ckpt=multirun/2025-01-01/12-00-00          # every run of a sweep

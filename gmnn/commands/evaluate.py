@@ -1,8 +1,15 @@
-"""``python -m gmnn.evaluation ckpt=... [data=...] [out_dir=...]`` (config conf/eval.yaml)."""
+"""The evaluate command: score checkpoints and write the report.
+
+``python -m gmnn evaluate ckpt=... [data=...] [out_dir=...]`` (config ``eval``,
+docs/evaluation.md).
+"""
+
+from __future__ import annotations
 
 import hydra
 from omegaconf import DictConfig
 
+from gmnn.commands import prog
 from gmnn.training.config import CONFIG_DIR
 
 
@@ -14,7 +21,7 @@ def main(cfg: DictConfig) -> None:
     try:
         check_eval_config(cfg)  # keys, checkpoints and plugins: a mistake is one line, exit 2
     except USER_ERRORS as exc:
-        fail("evaluate.py", exc)
+        fail(prog(), exc)
     result = evaluate(cfg)
     print(f"report: {result['files']['markdown']}")
 
