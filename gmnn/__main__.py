@@ -21,14 +21,20 @@ def environment_info() -> dict:
     import torch
 
     from gmnn import __version__, _optional
+    from gmnn.models.registries import ALL as MODEL_REGISTRIES
     from gmnn.ops import REGISTRIES
+    from gmnn.training import registries as training
 
-    try:  # registering the models fills the scoring and mixer registries
+    try:  # importing the models and training's builders fills their registries
         import gmnn.models  # noqa: F401
+        import gmnn.training.losses  # noqa: F401
+        import gmnn.training.optim  # noqa: F401
     except Exception as exc:  # a broken model module must not hide the rest
         models_error: Optional[str] = f"{type(exc).__name__}: {exc}"
     else:
         models_error = None
+    REGISTRIES = {**REGISTRIES, **MODEL_REGISTRIES,
+                  **{r.kind: r for r in (training.OPTIMIZERS, training.SCHEDULERS, training.LOSSES)}}
     from importlib.metadata import PackageNotFoundError, version
 
     def _v(pkg: str) -> str:
@@ -77,7 +83,7 @@ def _print_info(info: dict) -> None:
         print(f"  {k:14s} {v}")
     print(f"threads: torch {info['torch_threads']} (interop {info['torch_interop_threads']});"
           f" cuda: {info['cuda'] or 'none'}")
-    print("operator backends:")
+    print("registered parts:")
     for kind, b in info["backends"].items():
         line = f"  {kind:8s} " + (", ".join(b["available"]) or "(none)")
         if b["unavailable"]:

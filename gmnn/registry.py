@@ -105,6 +105,42 @@ class Registry:
         except Exception as exc:  # re-raise with context, same type where possible
             raise type(exc)(f"building {self.kind} {name!r} ({self._origins[name]}) failed: {exc}") from exc
 
+    # -- the building rule: a config node {name: <registered name>, ...its arguments} --------
+    def split_node(self, node: Any, what: Optional[str] = None) -> Tuple[str, Dict[str, Any]]:
+        """``(name, arguments)`` of a config node ``{name: ..., **arguments}`` (a bare string
+        is a node without arguments); arguments set to null are dropped, so a config may
+        list an option another entry does not take. ``what`` names the config key in errors."""
+        what = what or self.kind
+        if isinstance(node, str):
+            return node, {}
+        if not hasattr(node, "items") or "name" not in node:
+            raise ValueError(f"{what}: expected a mapping with a 'name' key (a registered {self.kind} name), got {node!r}")
+        args = {str(k): v for k, v in node.items() if k != "name" and v is not None}
+        return str(node["name"]), args
+
+    def check_arguments(self, name: str, args: Dict[str, Any], what: Optional[str] = None,
+                        skip: Tuple[str, ...] = ()) -> None:
+        """Raise ValueError when ``name`` is unknown or its signature does not take ``args``
+        (``skip``: the parameters the caller passes itself, e.g. an optimiser's ``params``)."""
+        what = what or self.kind
+        entry = self.get(name)
+        try:
+            params = inspect.signature(entry).parameters
+        except (TypeError, ValueError):  # a builtin without a signature: nothing to check
+            return
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            return
+        accepted = sorted(p for p in params if p not in ("self", *skip))
+        unknown = sorted(set(args) - set(accepted))
+        if unknown:
+            raise ValueError(f"{what}: unknown option(s) {unknown} not accepted by {name!r}; accepted: {accepted}")
+
+    def build_node(self, node: Any, *args: Any, what: Optional[str] = None, **fixed: Any) -> Any:
+        """Build a config node: ``registry.get(node.name)(*args, **fixed, **node's arguments)``."""
+        name, kwargs = self.split_node(node, what)
+        self.check_arguments(name, kwargs, what, skip=tuple(fixed))
+        return self.build(name, *args, **fixed, **kwargs)
+
     def origin(self, name: str) -> str:
         self.get(name)
         return self._origins[name]

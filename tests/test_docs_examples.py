@@ -1,6 +1,7 @@
 """The code examples of the docs run as written."""
 
 import re
+import shutil
 from pathlib import Path
 
 import torch
@@ -31,3 +32,50 @@ def test_operators_md_knn_plugin_example_registers_a_working_backend():
         assert bool((batch[got] == batch[:, None]).all())
     finally:
         KNN.unregister(name)
+
+
+def _block_with(page: str, marker: str, lang: str) -> str:
+    blocks = [b for b in re.findall(rf"```{lang}\n(.*?)```", (DOCS / page).read_text(), flags=re.S) if marker in b]
+    assert len(blocks) == 1, f"{page}: expected one ```{lang} block with {marker!r}, found {len(blocks)}"
+    return blocks[0]
+
+
+def test_operators_md_mixer_plugin_is_selected_from_yaml_and_trains(tmp_path, monkeypatch):
+    """The mixer of docs/operators.md, written to a module named in `plugins:`, and the model
+    config of that page, composed from the packaged configs, build a model whose blocks are
+    that mixer, and the gradient reaches them."""
+    import sys
+
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+    from torch_geometric.data import Batch, Data
+
+    from gmnn.models.registries import MIXERS
+    from gmnn.registry import import_user_modules
+    from gmnn.training.config import CONFIG_DIR, compose
+
+    code = _block_with("operators.md", "@MIXERS.register", "python")
+    name = re.search(r'@MIXERS.register\("(\w+)"\)', code).group(1)
+    yaml_text = _block_with("operators.md", f"mixer: {name}", "yaml")
+    (tmp_path / "my_mixers.py").write_text(code)
+    conf = tmp_path / "conf"
+    shutil.copytree(CONFIG_DIR, conf)
+    (conf / "model" / "my_gmnn.yaml").write_text(yaml_text)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        cfg = compose("train", ["model=my_gmnn", "plugins=[my_mixers]", "data=synthetic",
+                                "model.widths=[8,16,16,32,32]", "model.head_hidden=8"], config_dir=conf)
+        import_user_modules(list(cfg.plugins))  # what every entry point does before building
+        assert name in MIXERS and cfg.model.mixer == name and cfg.model.mixer_args.k == 8
+        model = instantiate(OmegaConf.to_container(cfg.model, resolve=True))
+        mixers = [m for m in model.modules() if type(m).__name__ == "NearestMean"]
+        assert len(mixers) == sum(cfg.model.enc_blocks) + sum(cfg.model.dec_blocks) and mixers[0].k_max == 8
+        g = torch.Generator().manual_seed(0)
+        batch = Batch.from_data_list([Data(pos=torch.rand(300, 3, generator=g)) for _ in range(2)])
+        out = model(batch)
+        assert out.shape == (600, 16)
+        out.square().mean().backward()
+        assert all(m.lin.weight.grad is not None and m.lin.weight.grad.abs().sum() > 0 for m in mixers)
+    finally:
+        MIXERS.unregister(name)
+        sys.modules.pop("my_mixers", None)

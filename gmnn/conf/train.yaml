@@ -13,6 +13,7 @@ defaults:
   - trainer: default
   - logger: csv
   - report: default
+  - callbacks: default        # checkpointing (best, last); callbacks=early_stopping adds early stopping
   - _self_
   - optional recipe: ${oc.select:data,none}
   - experiment: null
@@ -50,19 +51,12 @@ loss:
   # batch): the default weighs the rare object classes up, so short runs do not settle on
   # "all background" (the paper does not say; experiment=paper sets null)
   class_weights: inverse_frequency
-  label_smoothing: 0.0
+  label_smoothing: null  # cross_entropy's option (null: its default, 0; focal takes gamma instead)
 metrics:
   boundary: false       # boundary analysis during validation (always on in the report)
   boundary_px: 2.0
   boundary_close_px: 3.0  # closing radius that fills each object's mask from its sparse events
   include_background: true
-checkpoint:
-  monitor: val/miou
-  mode: max
-  save_top_k: 1
-  filename: best-{epoch:03d}
-callbacks: {}           # extra Lightning callbacks: name -> {_target_: ..., ...}
-
 hydra:
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${run_id:}   # run_id: random per process (same-second runs)

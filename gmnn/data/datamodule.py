@@ -34,6 +34,7 @@ from gmnn.data import esd
 from gmnn.data.graphs import graph_from_columns, in_channels as graph_in_channels
 from gmnn.data.transforms import EventAugment, build_augment
 from gmnn.data.validation import check_data_root
+from gmnn.plain import to_plain
 from gmnn.registry import DATA_MODULES
 
 log = logging.getLogger(__name__)
@@ -50,14 +51,7 @@ ESD_LAYOUT = "<root>/ESD-1/<condition>/events/left.mat (training, known objects)
 
 def _plain(obj):
     """OmegaConf containers → plain Python (so nothing Hydra-specific is kept)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover - hydra is a dependency
-        pass
-    return obj
+    return to_plain(obj, strict=False)
 
 
 class WindowDataset(Dataset):

@@ -22,7 +22,7 @@ import numpy as np
 
 from gmnn._optional import require
 from gmnn.data.events import DAVIS346, EventStream
-from gmnn.data.formats import atomic_output, stream_from_columns
+from gmnn.data.formats import atomic_output, open_h5, stream_from_columns
 from gmnn.data.timeunits import normalise_unit
 
 log = logging.getLogger("gmnn.data")
@@ -120,11 +120,7 @@ def _mat_version(path: Path) -> str:
 
 def _read_mat73(path: Path) -> np.ndarray:
     h5py = require("h5py", "reading MATLAB v7.3 files")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise ValueError(f"{path}: unreadable MATLAB v7.3 (HDF5) file, truncated or corrupt? ({exc})") from exc
-    with f:
+    with open_h5(path, "unreadable MATLAB v7.3 (HDF5) file, truncated or corrupt?") as f:
         if ESD_VARIABLE not in f:
             found = sorted(k for k in f.keys() if not k.startswith("#"))
             raise ValueError(f"{path}: no variable {ESD_VARIABLE!r}; variables found: {found}")

@@ -193,6 +193,16 @@ def write_events_h5(path, stream: EventStream, overwrite: bool = False, compress
     return path
 
 
+def open_h5(path, problem: str = "not a readable HDF5 file", **kwargs):
+    """``h5py.File(path, "r")``, or a ValueError ``"<path>: <problem> (<h5py's reason>)"``
+    for a truncated or corrupt file: the one "open HDF5 or raise" of every reader."""
+    h5py = require("h5py", "reading HDF5 files")
+    try:
+        return h5py.File(path, "r", **kwargs)
+    except OSError as exc:
+        raise ValueError(f"{path}: {problem} ({exc})") from exc
+
+
 def is_events_h5(path) -> bool:
     """Whether ``path`` is an HDF5 file with an ``/events`` group (DSEC or the project's)."""
     h5py = require("h5py", "reading HDF5 event files")
@@ -214,11 +224,7 @@ def read_h5_events(path, *, sensor_size=None, time_unit: Optional[str] = None, g
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file (expected an HDF5 file with /{group}/x, y, t, p)")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise ValueError(f"{path}: not a readable HDF5 file ({exc})") from exc
-    with f:
+    with open_h5(path) as f:
         g = f.get(group)
         if not isinstance(g, h5py.Group):
             raise ValueError(f"{path}: no /{group} group; found {sorted(f.keys())}, expected /{group}/x, y, t, p")

@@ -20,7 +20,7 @@ import numpy as np
 
 from gmnn._optional import require
 from gmnn.data.events import DAVIS346, UNLABELLED, EventStream, empty_events
-from gmnn.data.formats import FIELD_ALIASES, attr_str, pick_field, stored_h5_meta
+from gmnn.data.formats import FIELD_ALIASES, attr_str, open_h5, pick_field, stored_h5_meta
 from gmnn.data.timeunits import TO_US, normalise_unit, to_relative_us
 from gmnn.data.validation import check_column, check_event_columns, check_sensor_size, check_time_range
 
@@ -100,11 +100,7 @@ def open_h5_recording(path, chunk_size: int = DEFAULT_CHUNK, sensor_size=None, g
         raise ValueError(f"chunk_size: expected a positive number of events, got {chunk_size!r}")
     chunk_size = int(chunk_size)
     source = str(path)  # the name read_events gives: the same messages either way
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise ValueError(f"{path}: not a readable HDF5 file ({exc})") from exc
-    with f:
+    with open_h5(path) as f:
         g, names, n, attrs = _h5_layout(f, path, group)
         unit = normalise_unit(attr_str(attrs.get("time_unit", "us")), allow_auto=False, name=f"{path}: attribute time_unit")
         meta = stored_h5_meta(attrs, path)

@@ -5,20 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Dict, List, Mapping
 
+from gmnn.plain import to_plain
+
 PREDICT_KEYS = ("ckpt", "input", "output", "format", "overwrite", "device", "window_ms", "stride_ms", "n_max",
                 "subsample", "batch_size", "rule", "chunk_size", "probs", "rescale", "sensor_size", "progress", "plots",
                 "plots_dir", "plot_window", "plot_max_points", "plot_frames", "threads", "plugins")
 
 
 def _plain(cfg) -> Dict[str, Any]:
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
-    except ImportError:  # pragma: no cover - omegaconf comes with hydra
-        pass
-    out = {k: v for k, v in dict(cfg).items() if k != "hydra"}
+    """The predict config as a plain dict (:func:`gmnn.plain.to_plain`), its keys checked."""
+    out = {k: v for k, v in dict(to_plain(cfg, "config", strict=False)).items() if k != "hydra"}
     for key in ("ckpt", "input"):
         if out.get(key) in (None, "???", ""):
             raise ValueError(f"{key}: required; pass {key}=PATH (python predict.py ckpt=model.ckpt input=recording.h5)")

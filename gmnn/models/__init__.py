@@ -9,8 +9,7 @@ See docs/models.md.
 from gmnn.models import scoring as _scoring  # noqa: F401  (registers score networks)
 from gmnn.models import mixers as _mixers  # noqa: F401  (registers mixers)
 from gmnn.models import pointmixer_layers as _pointmixer_layers  # noqa: F401  (registers PointMixer's layers)
-from gmnn.models.gmnn import GMNN
-from gmnn.models.gtnn import GTNN, PointTransformerMixer
+from gmnn.models.gtnn import PointTransformerMixer
 from gmnn.models.frames import ESS, EVSegNet  # frame-based baselines (registers FRAME_ENCODERS)
 from gmnn.models.heads import SegmentationHead
 from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
@@ -18,15 +17,17 @@ from gmnn.models.interset import INTER_SETS, EdgeInterSet
 from gmnn.models.mixers import CCMMixer, CCMReferenceMixer, InterSet, IntraSet
 from gmnn.models.pointmixer_layers import PointMixerMixer, SymmetricDown, SymmetricUp
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.models.pointmixer import PointMixerNet
 from gmnn.models.segmentation import SegmentationNet
 from gmnn.models.summary import count_parameters, parameter_breakdown, format_breakdown
 from gmnn.models.transitions import DOWN, UP
 from gmnn.models.unet import UNet
+from gmnn.models.variants import GMNN, GTNN, PointMixerNet, build_variant, variant_config
 
 VARIANTS = {"gmnn": GMNN, "pointmixer": PointMixerNet, "gtnn": GTNN, "evsegnet": EVSegNet, "ess": ESS}
 
-# what a checkpoint may build (gmnn.training.checkpoint): every variant, and the generic net
+# what a checkpoint may build (gmnn.training.checkpoint): the generic net, the frame models,
+# and the variant builders, which rebuild checkpoints that name gmnn.models.GMNN (written
+# before the variants became configs) as a SegmentationNet
 from gmnn.registry import MODELS  # noqa: E402
 
 for _name, _cls in {**VARIANTS, "segmentation_net": SegmentationNet}.items():
@@ -34,6 +35,7 @@ for _name, _cls in {**VARIANTS, "segmentation_net": SegmentationNet}.items():
 
 __all__ = [
     "GMNN", "PointMixerNet", "GTNN", "EVSegNet", "ESS", "SegmentationNet", "UNet", "SegmentationHead", "VARIANTS",
+    "build_variant", "variant_config",
     "CCMMixer", "CCMReferenceMixer", "PointMixerMixer", "PointTransformerMixer", "IntraSet", "InterSet",
     "EdgeInterSet", "INTER_SETS", "SymmetricDown", "SymmetricUp",
     "LevelWeights", "fold_level_weights", "masked_softmax", "Neighbourhood", "DOWN", "UP",

@@ -1,4 +1,5 @@
-"""The ``gtnn`` variant: a graph transformer (PyG ``PointTransformerConv``, vector attention).
+"""The mixer of the ``gtnn`` variant (conf/model/gtnn.yaml): a graph transformer layer
+(PyG ``PointTransformerConv``, vector attention).
 
 Blocks use the registered mixer ``point_transformer`` at k = 16 (edge_index built
 from the stage's ``gmnn.ops.knn`` map); down is FPS + kNN + max-pool
@@ -14,8 +15,7 @@ from torch import nn
 
 from gmnn.models.layers import check_channels, make_norm
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.models.segmentation import SegmentationNet
-from gmnn.ops.registries import MIXERS
+from gmnn.models.registries import MIXERS
 
 
 def knn_edge_index(nbrs: Neighbourhood, k: int) -> torch.Tensor:
@@ -58,19 +58,3 @@ class PointTransformerMixer(nn.Module):
 
     def forward(self, x: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
         return self.conv(x, nbrs.pos, knn_edge_index(nbrs, self.k))
-
-
-class GTNN(SegmentationNet):
-    """Graph transformer baseline: PointTransformerConv blocks, max-pool down, interpolation up.
-
-    The default block counts give about 4.0 M parameters, close to GMNN's 3.9 M
-    (a like-for-like speed comparison); the paper's GTNN has 5.3 M
-    (``enc_blocks=[1, 1, 1, 1, 1], dec_blocks=[1, 1, 1, 1, 1]`` gives 5.1 M).
-    """
-
-    DEFAULTS = {
-        **SegmentationNet.DEFAULTS,
-        "widths": [32, 64, 128, 256, 512], "enc_blocks": [1, 1, 2, 2, 1], "dec_blocks": [1, 1, 1, 1, 0],
-        "mixer": "point_transformer", "levels": [16], "down": "maxpool", "up": "interpolate",
-        "up_args": {"k": 3},
-    }

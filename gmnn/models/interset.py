@@ -26,9 +26,7 @@ from torch.nn import functional as F
 
 from gmnn.models.layers import EdgeNorm, check_channels, row_chunks
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.registry import Registry
-
-INTER_SETS = Registry("inter_set")
+from gmnn.models.registries import INTER_SETS  # noqa: F401  (its home; re-exported here)
 
 
 def inter_name(inter) -> str:

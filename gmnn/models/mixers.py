@@ -31,7 +31,7 @@ from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.interset import INTER_SETS, inter_name, mix_weighted_edges
 from gmnn.models.scoring import PairScore, hidden_width
-from gmnn.ops.registries import MIXERS, SCORING
+from gmnn.models.registries import MIXERS, SCORING
 
 IMPLS = ("fused", "reference", "single")
 AGGREGATIONS = ("auto", "gather", "csr", "recompute")

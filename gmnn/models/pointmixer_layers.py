@@ -30,7 +30,7 @@ from gmnn.models.layers import EdgeNorm, LinearUnit, check_channels, heads_for
 from gmnn.models.levels import masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.transitions import DOWN, UP, _Sampling
-from gmnn.ops.registries import MIXERS
+from gmnn.models.registries import MIXERS
 
 
 def one_k(name: str, levels: Sequence[int], k: Optional[int]) -> int:

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from gmnn.models.layers import check_channels
-from gmnn.ops.registries import SCORING
+from gmnn.models.registries import SCORING
 
 
 def hidden_width(channels: int, hidden: Optional[int]) -> int:

@@ -1,8 +1,8 @@
 """SegmentationNet: input features + U-Net backbone + per-event head, built from primitives.
 
-Every variant (``GMNN``, ``PointMixerNet``, ``GTNN``) is this class with other
-defaults, so they share the backbone, the head and (in the training helper) the
-loss. Constructor arguments are primitives only (ints, floats, strings, lists,
+Every variant (``gmnn``, ``pointmixer``, ``gtnn``) is this class with the arguments of
+its config (conf/model/<variant>.yaml over conf/model/segmentation_net.yaml), so they
+share the backbone, the head and (in the training helper) the loss. Constructor arguments are primitives only (ints, floats, strings, lists,
 dicts of those): ``model.config`` holds them and ``type(model)(**model.config)``
 rebuilds the model, which is what a checkpoint stores.
 """
@@ -19,32 +19,30 @@ from torch import nn
 from gmnn.models.heads import SegmentationHead
 from gmnn.models.unet import UNet
 from gmnn.ops.checks import check_batch, check_pos
-from gmnn.registry import import_user_modules
+from gmnn.plain import to_plain
 
 
-def plain(value: Any) -> Any:
-    """Turn OmegaConf containers (and tuples) into plain dicts/lists, recursively."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(value, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(value, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf ships with hydra
-        pass
-    if isinstance(value, Mapping):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise ValueError(f"model arguments must be primitives (int, float, str, list, dict), got "
-                     f"{type(value).__name__}: {value!r}")
+def plain(value: Any, what: str = "model") -> Any:
+    """A model argument as primitives (:func:`gmnn.plain.to_plain`)."""
+    return to_plain(value, what)
 
 
 def _field(data, name: str):
     if isinstance(data, Mapping):
         return data.get(name)
     return getattr(data, name, None)
+
+
+def check_plugins_imported(plugins) -> None:
+    """``plugins`` of an older model config: the modules must have been imported already.
+    Plugins are the config's top-level ``plugins:`` list, imported once by the entry point
+    (train, evaluate, predict, ``load_model(plugins=...)``) before anything is built."""
+    import sys
+
+    missing = [str(m) for m in (plugins or []) if str(m) not in sys.modules]
+    if missing:
+        raise ValueError(f"model.plugins: {missing} are not imported; list them in the config's top-level "
+                         f"plugins: [{', '.join(missing)}] (the entry point imports them once, before building)")
 
 
 class EventModel(nn.Module):
@@ -94,24 +92,29 @@ class SegmentationNet(EventModel):
     positions are the only features; a ``x`` attribute is then ignored).
     """
 
-    DEFAULTS: Dict[str, Any] = dict(
-        num_classes=16, in_channels=0,
-        widths=[32, 64, 128, 256, 512], enc_blocks=[0, 1, 1, 1, 1], dec_blocks=[1, 1, 1, 1, 0],
-        mixer="ccm", levels=[16, 32, 48, 64], weights=None, learnable_weights=False, share_planes=8,
-        mixer_args=None, down="mix", down_args=None, up="reuse", up_args=None,
-        ratio=0.25, sampler="fps", sampler_backend="auto", knn_backend="auto", norm="batch", mix_norm="layer",
-        head_hidden=None, head_dropout=0.0, plugins=None, stage_levels=None, mid="mlp",
+    # Every argument is given: their values live once, in conf/model/segmentation_net.yaml,
+    # and a variant is a config over it (gmnn.models.variants.build_variant in Python).
+    ARGUMENTS = (
+        "num_classes", "in_channels", "widths", "enc_blocks", "dec_blocks", "mixer", "levels", "weights",
+        "learnable_weights", "share_planes", "mixer_args", "down", "down_args", "up", "up_args", "ratio", "sampler",
+        "sampler_backend", "knn_backend", "norm", "mix_norm", "head_hidden", "head_dropout", "stage_levels", "mid",
     )
+    # optional: the variant's name; plugins (older configs; now the config's top-level list)
+    OPTIONAL = {"name": "segmentation_net", "plugins": None}
 
     def __init__(self, **kwargs):
         super().__init__()
-        unknown = sorted(set(kwargs) - set(self.DEFAULTS))
+        known = set(self.ARGUMENTS) | set(self.OPTIONAL)
+        unknown = sorted(set(kwargs) - known)
         if unknown:
-            raise ValueError(f"{type(self).__name__}: unknown argument(s) {unknown}; "
-                             f"known: {sorted(self.DEFAULTS)}")
-        cfg = {k: plain(v) for k, v in {**self.DEFAULTS, **kwargs}.items()}
+            raise ValueError(f"{type(self).__name__}: unknown argument(s) {unknown}; known: {sorted(known)}")
+        missing = [k for k in self.ARGUMENTS if k not in kwargs]
+        if missing:
+            raise ValueError(f"{type(self).__name__}: missing argument(s) {missing}: a variant is a config; build it "
+                             "from conf/model/<variant>.yaml or with gmnn.models.build_variant(name, **overrides)")
+        cfg = {k: plain(v, f"model.{k}") for k, v in {**self.OPTIONAL, **kwargs}.items()}
         self.config: Dict[str, Any] = cfg
-        import_user_modules(cfg["plugins"])  # plugin mixers / scores register before we build
+        check_plugins_imported(cfg["plugins"])
         for name in ("num_classes",):
             if isinstance(cfg[name], bool) or not isinstance(cfg[name], int) or cfg[name] < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {cfg[name]!r}")

@@ -26,11 +26,8 @@ from gmnn.models.levels import LevelWeights
 from gmnn.models.mixers import IntraSet, InverseMixing
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.ops.checks import check_ratio
+from gmnn.models.registries import DOWN, UP  # noqa: F401  (their home; re-exported here)
 from gmnn.ops.registries import SAMPLERS
-from gmnn.registry import Registry
-
-DOWN = Registry("transition_down")
-UP = Registry("transition_up")
 
 
 class _Sampling(nn.Module):

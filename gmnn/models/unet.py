@@ -16,7 +16,7 @@ from gmnn.models.layers import LinearUnit, check_channels, make_norm
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.pointmixer_layers import GlobalMid
 from gmnn.models.transitions import DOWN, UP
-from gmnn.ops.registries import MIXERS
+from gmnn.models.registries import MIXERS
 
 
 class MixerBlock(nn.Module):

@@ -1,4 +1,5 @@
-"""Per-event losses with an ignore label, built from a primitive config dict.
+"""Per-event losses with an ignore label, registered in
+:data:`gmnn.training.registries.LOSSES` and chosen by a config node.
 
 ``loss: {name: cross_entropy, class_weights: null, label_smoothing: 0.0}`` or
 ``loss: {name: focal, gamma: 2.0, class_weights: null}``. ``class_weights`` is null,
@@ -15,10 +16,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from gmnn.registry import RegistryError
+from gmnn.training.registries import LOSSES
+
 IGNORE_INDEX = -1
-LOSSES = ("cross_entropy", "focal")
 
 
+@LOSSES.register("focal")
 def focal_loss(logits: Tensor, target: Tensor, gamma: float = 2.0, weight: Optional[Tensor] = None, ignore_index: int = IGNORE_INDEX) -> Tensor:
     """Mean focal loss ``-w_t (1 - p_t)^gamma log p_t`` over events whose target is not
     ``ignore_index`` (weighted mean when ``weight`` is given, like cross-entropy)."""
@@ -34,6 +38,16 @@ def focal_loss(logits: Tensor, target: Tensor, gamma: float = 2.0, weight: Optio
     return (loss * w).sum() / w.sum().clamp(min=1e-12)
 
 
+@LOSSES.register("cross_entropy")
+def cross_entropy(logits: Tensor, target: Tensor, weight: Optional[Tensor] = None, ignore_index: int = IGNORE_INDEX,
+                  label_smoothing: float = 0.0) -> Tensor:
+    """Mean cross-entropy over the events whose target is not ``ignore_index`` (0 when none is)."""
+    if not bool((target != ignore_index).any()):
+        return logits.sum() * 0.0
+    return F.cross_entropy(logits.float(), target, weight=weight, ignore_index=ignore_index,
+                           label_smoothing=label_smoothing)
+
+
 class SegmentationLoss(nn.Module):
     """Cross-entropy or focal loss over events, ignoring label ``ignore_index``.
 
@@ -46,21 +60,23 @@ class SegmentationLoss(nn.Module):
         num_classes: int,
         name: str = "cross_entropy",
         class_weights: Union[None, str, Sequence[float]] = None,
-        label_smoothing: float = 0.0,
-        gamma: float = 2.0,
         ignore_index: int = IGNORE_INDEX,
+        **options: Any,
     ):
         super().__init__()
-        if name not in LOSSES:
-            raise ValueError(f"loss.name: unknown loss {name!r}; known: {', '.join(LOSSES)}")
-        if not 0.0 <= float(label_smoothing) < 1.0:
-            raise ValueError(f"loss.label_smoothing: expected a value in [0, 1), got {label_smoothing!r}")
-        if float(gamma) < 0:
-            raise ValueError(f"loss.gamma: expected >= 0, got {gamma!r}")
+        try:
+            self.fn = LOSSES.get(name)
+        except RegistryError as exc:
+            raise ValueError(f"loss.name: {exc}") from None
+        options = {k: v for k, v in options.items() if v is not None}  # null: the loss function's default
+        LOSSES.check_arguments(name, options, "loss", skip=("logits", "target", "weight", "ignore_index"))
+        if not 0.0 <= float(options.get("label_smoothing", 0.0)) < 1.0:
+            raise ValueError(f"loss.label_smoothing: expected a value in [0, 1), got {options['label_smoothing']!r}")
+        if float(options.get("gamma", 0.0)) < 0:
+            raise ValueError(f"loss.gamma: expected >= 0, got {options['gamma']!r}")
         self.name = name
+        self.options = options
         self.num_classes = int(num_classes)
-        self.label_smoothing = float(label_smoothing)
-        self.gamma = float(gamma)
         self.ignore_index = int(ignore_index)
         self.auto_weights = class_weights == "inverse_frequency"
         if isinstance(class_weights, str) and not self.auto_weights:
@@ -101,24 +117,13 @@ class SegmentationLoss(nn.Module):
         if self.auto_weights and not bool(self.weights_frozen) and self.training:
             self._estimate_weights(target)
         weight = self.weight if self.use_weights else None
-        if self.name == "focal":
-            return focal_loss(logits, target, self.gamma, weight, self.ignore_index)
-        if not bool((target != self.ignore_index).any()):
-            return logits.sum() * 0.0
-        return F.cross_entropy(
-            logits.float(), target, weight=weight, ignore_index=self.ignore_index, label_smoothing=self.label_smoothing
-        )
+        return self.fn(logits, target, weight=weight, ignore_index=self.ignore_index, **self.options)
 
 
 def build_loss(cfg: Optional[Mapping[str, Any]], num_classes: int) -> SegmentationLoss:
-    """A :class:`SegmentationLoss` from ``{name, **kwargs}`` (None = plain cross-entropy)."""
-    cfg = dict(cfg or {})
-    name = cfg.pop("name", "cross_entropy")
-    known = {"class_weights", "label_smoothing", "gamma", "ignore_index"}
-    unknown = sorted(set(cfg) - known)
-    if unknown:
-        raise ValueError(f"loss: unknown option(s) {unknown} for loss {name!r}; known: {sorted(known)}")
-    return SegmentationLoss(num_classes, name=name, **cfg)
+    """A :class:`SegmentationLoss` from the node ``{name, **options}`` (None or no name: cross-entropy)."""
+    name, options = LOSSES.split_node({"name": "cross_entropy", **(cfg or {})}, "loss")  # no name: cross-entropy
+    return SegmentationLoss(num_classes, name=name, **options)
 
 
 __all__ = ["SegmentationLoss", "build_loss", "focal_loss", "LOSSES", "IGNORE_INDEX"]

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from gmnn.metrics import BOUNDARY_CLOSE_PX, SegmentationMetrics, scalar_metrics
+from gmnn.plain import to_plain
 from gmnn.training.losses import build_loss
 from gmnn.training.optim import build_optimizer, build_scheduler, check_optimizer_config, check_scheduler_config
 
@@ -32,30 +33,15 @@ LOGGED = ("miou", "acc", "oa")
 
 
 def _primitive(value: Any, what: str) -> Any:
-    """``value`` as plain containers (DictConfig resolved); raise if an object is inside."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(value, (DictConfig, ListConfig)):
-            value = OmegaConf.to_container(value, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf comes with hydra
-        pass
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    if isinstance(value, Mapping):
-        return {str(k): _primitive(v, f"{what}.{k}") for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_primitive(v, f"{what}[{i}]") for i, v in enumerate(value)]
-    raise TypeError(
-        f"{what}: hyper-parameters must be primitives (dict/list/str/number/None) so checkpoints load "
-        f"with weights_only=True; got a {type(value).__name__}"
-    )
+    """``value`` as plain containers (:func:`gmnn.plain.to_plain`): hyper-parameters must be
+    primitives so checkpoints load with ``weights_only=True``."""
+    return to_plain(value, what)
 
 
 def variant_of(model_cfg: Mapping[str, Any]) -> str:
-    """The variant name of a model config: its ``name`` key if any, else the name under
-    which :data:`gmnn.models.VARIANTS` lists the ``_target_`` class (``gmnn.models.GMNN``
-    -> ``"gmnn"``), else the class name in lower case. The same from every entry point,
+    """The variant name of a model config: its ``name`` key if any (conf/model/*.yaml),
+    else the name under which :data:`gmnn.models.VARIANTS` lists the ``_target_`` (older
+    checkpoints: ``gmnn.models.GMNN`` -> ``"gmnn"``), else the class name in lower case. The same from every entry point,
     since it depends on the config alone."""
     if model_cfg.get("name"):
         return str(model_cfg["name"])
@@ -145,9 +131,7 @@ class SegmentationModule(pl.LightningModule):
         )
         from hydra.utils import instantiate
 
-        from gmnn.registry import import_user_modules
-
-        import_user_modules(self.hparams.plugins)
+        # the plugins were imported once by the entry point (validate_config); kept here for the record
         try:
             self.model = instantiate(model, _convert_="all")
         except Exception as exc:  # Hydra wraps the cause; say which model failed and why

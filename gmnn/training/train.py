@@ -106,7 +106,11 @@ def check_resume_checkpoint(path: str, variant: str, cfg: DictConfig) -> None:
     info = checkpoint_info(read_checkpoint(path), path)
     check_variant(info, variant)
     target = cfg.model._target_
-    if info["model_config"].get("_target_") != target:
+    stored = info["model_config"].get("_target_")
+    # a checkpoint of a variant class (gmnn.models.GMNN, before the variants became configs)
+    # holds the same SegmentationNet; check_variant has matched the variants
+    legacy = stored in ("gmnn.models.GMNN", "gmnn.models.PointMixerNet", "gmnn.models.GTNN")
+    if stored != target and not (legacy and target == "gmnn.models.SegmentationNet"):
         raise ValueError(
             f"ckpt_path: {path!r} holds a model of class {info['model_config'].get('_target_')!r}, "
             f"but the config builds {target!r}"
@@ -219,33 +223,26 @@ def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
     return loggers
 
 
-def build_callbacks(cfg: DictConfig, out: Path, with_logger: bool) -> list:
+def build_callbacks(cfg: DictConfig, out: Path, with_logger: bool) -> Dict[str, Any]:
+    """The ``callbacks`` group's Lightning callbacks, by name (conf/callbacks/); a
+    ModelCheckpoint without ``dirpath`` writes into ``<out>/checkpoints``. The learning-rate
+    monitor is added when there is a logger (Lightning refuses it without one)."""
     from hydra.utils import instantiate
-    from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
+    from lightning.pytorch.callbacks import LearningRateMonitor
 
-    ck = cfg.get("checkpoint") or {}
-    ckpt_dir = str(out / "checkpoints")
-    callbacks = [
-        # the best epoch by the monitored metric ...
-        ModelCheckpoint(
-            dirpath=ckpt_dir,
-            filename=ck.get("filename", "best-{epoch:03d}"),
-            monitor=ck.get("monitor", "val/miou"),
-            mode=ck.get("mode", "max"),
-            save_top_k=ck.get("save_top_k", 1),
-            save_last=False,
-            auto_insert_metric_name=False,
-        ),
-        # ... and the latest epoch, always (Lightning's save_last only follows top-k saves)
-        ModelCheckpoint(dirpath=ckpt_dir, filename="last", monitor=None, save_top_k=1, save_last=False, enable_version_counter=False),
-    ]
-    if with_logger:
-        callbacks.append(LearningRateMonitor(logging_interval="step"))
+    callbacks: Dict[str, Any] = {}
     for name, ccfg in (cfg.get("callbacks") or {}).items():
+        if ccfg is None:
+            continue
+        extra = {}
+        if str(ccfg.get("_target_", "")).endswith(".ModelCheckpoint") and not ccfg.get("dirpath"):
+            extra["dirpath"] = str(out / "checkpoints")
         try:
-            callbacks.append(instantiate(ccfg))
+            callbacks[str(name)] = instantiate(ccfg, **extra)
         except Exception as exc:
             raise ValueError(f"callbacks.{name}: could not be built: {exc}") from exc
+    if with_logger:
+        callbacks.setdefault("lr_monitor", LearningRateMonitor(logging_interval="step"))
     return callbacks
 
 
@@ -309,16 +306,17 @@ def fit(cfg: DictConfig, out: Optional[Path] = None) -> Fitted:
     log.info("model %s: %d parameters", module.hparams.variant, sum(p.numel() for p in module.model.parameters()))
     loggers = build_loggers(cfg, out)
     callbacks = build_callbacks(cfg, out, with_logger=bool(loggers))
-    trainer = instantiate_clearly(cfg.trainer, "trainer", callbacks=callbacks, logger=loggers or False, default_root_dir=str(out))
+    trainer = instantiate_clearly(cfg.trainer, "trainer", callbacks=list(callbacks.values()), logger=loggers or False,
+                                  default_root_dir=str(out))
     datamodule = instantiate_clearly(cfg.data, "data", _convert_="all")
     if trainer.is_global_zero:
         write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
 
     trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path") or None)
 
-    best_cb, last_cb = callbacks[0], callbacks[1]
-    last = last_cb.best_model_path or None  # top-1 of "no monitor" = the latest save
-    best = best_cb.best_model_path or None
+    best_cb, last_cb = callbacks.get("best"), callbacks.get("last")
+    last = getattr(last_cb, "best_model_path", None) or None  # top-1 of "no monitor" = the latest save
+    best = getattr(best_cb, "best_model_path", None) or None
     ckpt_dir = out / "checkpoints"
     if last is None and (ckpt_dir / "last.ckpt").is_file():  # ddp_spawn/fork: paths stayed in the workers
         last = str(ckpt_dir / "last.ckpt")

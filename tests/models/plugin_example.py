@@ -4,7 +4,7 @@ by name and selected from YAML with ``plugins: [plugin_example]`` (docs/models.m
 import torch
 from torch import nn
 
-from gmnn.ops.registries import MIXERS, SCORING
+from gmnn.models.registries import MIXERS, SCORING
 
 
 @MIXERS.register("mean_mixer")

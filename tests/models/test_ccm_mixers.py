@@ -6,7 +6,7 @@ import torch
 from gmnn.models import CCMMixer, CCMReferenceMixer
 from gmnn.models.mixers import InverseMixing, csr_weighted_sum, weighted_gather
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.ops.registries import MIXERS
+from gmnn.models.registries import MIXERS
 
 from models_testutil import batch_of
 

@@ -13,7 +13,7 @@ from gmnn.data.events import EVENT_DTYPE
 from gmnn.data.graphs import events_to_graph
 from gmnn.models import ESS, VARIANTS, EVSegNet
 from gmnn.models.frames import EVSegNetImage, VoxelGrid, gather_event_logits, locate_events
-from gmnn.ops.registries import ALL, FRAME_ENCODERS
+from gmnn.models.registries import ALL, FRAME_ENCODERS
 
 W, H = 8, 6
 SMALL = {"evsegnet": dict(widths=[4, 8, 8], blocks=[1, 2]), "ess": dict(base=4, levels=2, res_blocks=1)}

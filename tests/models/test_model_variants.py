@@ -7,7 +7,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from gmnn.models import GMNN, GTNN, VARIANTS, PointMixerNet, SegmentationNet, count_parameters
+from gmnn.models import GMNN, GTNN, VARIANTS, PointMixerNet, SegmentationNet, count_parameters, variant_config
+from gmnn.models.variants import MODEL_CONFIGS as MODEL_CONF
 from gmnn.models.summary import format_breakdown, parameter_breakdown
 
 from models_testutil import TINY, batch_of, graph, model_yaml as _yaml, randomise_norms
@@ -21,7 +22,7 @@ def test_yaml_instantiates_and_trains(name):
     # LayerNorm removes) and graphs that keep 2 nodes at the coarsest resolution (a softmax
     # over one node passes no gradient to its scores)
     model = hydra.utils.instantiate(_yaml(name, **{**TINY, "widths": [16, 16, 32, 32, 32]}))
-    assert type(model) is CLASSES[name] and VARIANTS[name] is CLASSES[name]
+    assert type(model) is SegmentationNet and VARIANTS[name] is CLASSES[name] and model.config["name"] == name
     assert model.num_classes == 16 and model.in_channels == 0  # the YAML's defaults without a data group
     b = batch_of(420, 330, seed=3)
     out = model(b)
@@ -97,4 +98,20 @@ def test_bad_configuration_raises(kwargs, match):
 
 
 def test_segmentation_net_is_the_common_base():
-    assert all(issubclass(c, SegmentationNet) for c in CLASSES.values())
+    assert all(type(c(**TINY)) is SegmentationNet for c in CLASSES.values())
+
+
+def test_a_variant_is_its_config():
+    """Each value is written once: the variant's YAML sets only what differs from
+    segmentation_net.yaml, and the class has no defaults of its own."""
+    base = variant_config("segmentation_net")
+    for name in CLASSES:
+        own = OmegaConf.to_container(OmegaConf.load(MODEL_CONF / f"{name}.yaml"))
+        assert own.pop("defaults") == ["segmentation_net", "_self_"]
+        same = sorted(k for k, v in own.items() if k in base and v == base[k])
+        assert same == [], (name, same)
+        assert variant_config(name) == {**base, **own} | {
+            k: {**base[k], **own[k]} for k in own if isinstance(own[k], dict)}
+    assert not hasattr(SegmentationNet, "DEFAULTS")
+    with pytest.raises(ValueError, match="missing argument.*a variant is a config"):
+        SegmentationNet(num_classes=3)

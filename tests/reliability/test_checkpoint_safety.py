@@ -166,12 +166,30 @@ def test_checkpoint_plugins_are_imported_only_when_named(tmp_path, monkeypatch, 
         MODELS.unregister(name)
 
 
-def test_registered_models_still_load(tmp_path):
-    from gmnn.models import GMNN
+@pytest.mark.parametrize("target", ["gmnn.models.SegmentationNet", "gmnn.models.GMNN"])
+def test_registered_models_still_load(tmp_path, target):
+    """Today's target and the variant class a checkpoint named before the variants became
+    configs (gmnn.models.GMNN: its stored arguments, without ``name``) rebuild the same net."""
+    from gmnn.models import GMNN, SegmentationNet
 
     model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], enc_blocks=[0, 1, 1, 1, 1], levels=[4, 8], weights=[0.5, 0.5])
-    path = write_checkpoint(tmp_path / "g.ckpt", model, "gmnn.models.GMNN", model.get_config(), 2)
+    stored = model.get_config()
+    if target == "gmnn.models.GMNN":  # what the class wrote: no name, plugins in the model config
+        stored = {k: v for k, v in stored.items() if k != "name"} | {"plugins": []}
+    path = write_checkpoint(tmp_path / "g.ckpt", model, target, stored, 2)
     back, info = load_model(path, expected_variant="gmnn")
-    assert isinstance(back, GMNN) and info["variant"] == "gmnn"
+    assert type(back) is SegmentationNet and info["variant"] == "gmnn" and back.config["name"] == "gmnn"
     for k, v in model.state_dict().items():
         assert torch.equal(back.state_dict()[k], v)
+
+
+def test_the_packaged_checkpoint_written_by_the_variant_class_loads():
+    from gmnn.models import SegmentationNet
+    from gmnn.pretrained import pretrained_path
+    from gmnn.training.checkpoint import checkpoint_info, read_checkpoint
+
+    path = pretrained_path()
+    assert checkpoint_info(read_checkpoint(path), path)["model_config"]["_target_"] == "gmnn.models.GMNN"
+    model, info = load_model(path)
+    assert type(model) is SegmentationNet and info["variant"] == "gmnn" and model.config["name"] == "gmnn"
+    assert model.config["weights"] == [0.1, 0.2, 0.3, 0.4] and model.config["enc_blocks"] == [0, 1, 2, 4, 1]

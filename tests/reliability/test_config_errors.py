@@ -27,7 +27,7 @@ BAD = [
     ("optimizer.lr=-0.1", r"^optimizer\.lr: expected a number > 0, got -0\.1$"),
     ("evaluate=maybe", r"^evaluate: expected true or false, got 'maybe'$"),
     ("overwrite_run=1", r"^overwrite_run: expected true or false, got 1$"),
-    ("checkpoint.mode=best", r"^checkpoint\.mode: expected one of 'min', 'max', got 'best'$"),
+    ("callbacks.best.mode=best", r"^callbacks\.best\.mode: expected one of 'min', 'max', got 'best'$"),
 ]
 
 

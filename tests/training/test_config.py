@@ -1,11 +1,15 @@
 """The Hydra config tree: every variant x data source composes and validates; bad
 input fails with a clear message before anything is trained."""
 
+import inspect
+
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
 from gmnn.training.config import CONFIG_DIR, compose
+from gmnn.training.losses import build_loss
+from gmnn.training.registries import LOSSES
 from gmnn.training.train import build_loggers, num_classes_of, validate_config
 
 VARIANTS = ["gmnn", "pointmixer", "gtnn"]
@@ -56,7 +60,10 @@ def assert_papers_recipe(cfg):
     opt = OmegaConf.to_container(cfg.optimizer)
     assert opt == {"name": "sgd", "lr": 0.001, "momentum": 0.9, "weight_decay": 1e-4}
     assert cfg.scheduler is None
-    assert OmegaConf.to_container(cfg.loss) == {"name": "cross_entropy", "class_weights": None, "label_smoothing": 0.0}
+    # label_smoothing null: the registered loss's own default, which is no smoothing
+    assert OmegaConf.to_container(cfg.loss) == {"name": "cross_entropy", "class_weights": None, "label_smoothing": None}
+    assert inspect.signature(LOSSES.get("cross_entropy")).parameters["label_smoothing"].default == 0.0
+    assert build_loss(OmegaConf.to_container(cfg.loss), 16).options == {}
     d = cfg.data
     assert (d.batch_size, d.window_ms, d.stride_ms, d.n_max, d.subsample) == (4, 100, None, 10000, "recent")
     assert d.use_polarity is False  # the paper drops polarity from the node features

@@ -17,7 +17,6 @@ scheduler: null
 loss:
   name: cross_entropy
   class_weights: null
-  label_smoothing: 0.0
 data:
   batch_size: 4
   window_ms: 100

@@ -1,33 +1,17 @@
 # GMNN: Collaborative Contextual Mixing everywhere (docs/models.md). About 3.82 M parameters.
-# Every key is a primitive: the checkpoint stores them and rebuilds the model from them.
-_target_: gmnn.models.GMNN
-num_classes: ${oc.select:data.num_classes,16}
-in_channels: ${oc.select:data.in_channels,0}   # 0: the normalised (x, y, t) are the only features
-widths: [32, 64, 128, 256, 512]
-enc_blocks: [0, 1, 2, 4, 1]    # encoder: MLP + 4 x (transition down + blocks)
-dec_blocks: [1, 1, 1, 2, 0]    # decoder: MLP + 4 x (transition up + blocks)
-mixer: ccm                     # a MIXERS name (ccm, ccm_reference, pointmixer, point_transformer, a plugin's)
-stage_levels: null             # null: levels at every resolution (or one level list per resolution)
-levels: [16, 32, 48, 64]       # kNN levels: prefixes of one sorted query at the largest k
-weights: [0.1, 0.2, 0.3, 0.4]  # null: proportional to k
-learnable_weights: false
-share_planes: 8                # one score per group of 8 channels (heads = C / 8)
+# CCM (levels 16, 32, 48, 64 with weights 0.1..0.4, then PointMixer's inter-set mixing of
+# the per-edge terms through the inverse map) in the encoder and decoder blocks, CCM
+# aggregation in transition down (FPS /4), transition up through the inverted down map.
+# Every other argument as in segmentation_net.yaml.
+defaults:
+  - segmentation_net
+  - _self_
+name: gmnn
+enc_blocks: [0, 1, 2, 4, 1]
+dec_blocks: [1, 1, 1, 2, 0]
+weights: [0.1, 0.2, 0.3, 0.4]
 mixer_args:
   score: ccm                   # a SCORING name
   inter: edges                 # inter-set: PointMixer's, the intra-set's per-edge terms through the
                                # inverse map (summary: g4(u) over the inter_k map; none)
   inter_k: null                # inter: summary only (null: the smallest level)
-down: mix                      # FPS + kNN rows of the fine map + CCM aggregation
-down_args: {}                  # levels / weights here would fix the down transitions' own
-up: reuse                      # the matching down map, inverted (no new kNN) + skip
-up_args: {}                    # levels / weights here: the up prior's own
-mid: mlp                       # the MLP between encoder and decoder (global: PointMixer's)
-ratio: 0.25
-sampler: fps                   # or a SAMPLERS name (random, voxel, ...)
-sampler_backend: auto
-knn_backend: auto
-norm: batch                    # node-wise units: batch | layer | none (or one per resolution)
-mix_norm: layer                # after aggregation (set-level features): LayerNorm, see docs/models.md
-head_hidden: null
-head_dropout: 0.0
-plugins: []                    # modules imported before building (user mixers / scores)

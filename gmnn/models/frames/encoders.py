@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from gmnn.ops.registries import FRAME_ENCODERS
+from gmnn.models.registries import FRAME_ENCODERS
 
 
 @dataclass

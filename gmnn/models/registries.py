@@ -1,0 +1,26 @@
+"""The registries of the models' choosable parts, owned by the models layer.
+
+* ``MIXERS``          whole mixing layers (``nn.Module`` classes) — what users register
+* ``SCORING``         per-neighbour score networks (``nn.Module`` classes)
+* ``INTER_SETS``      inter-set operators of the CCM mixer (``edges``, ``summary``)
+* ``DOWN``, ``UP``    transitions down and up of the U-Net
+* ``FRAME_ENCODERS``  event-to-frame encoders of the frame baselines (gmnn.models.frames)
+
+Importing :mod:`gmnn.models` fills them. The operators' backends (``KNN``, ``SAMPLERS``,
+``INVERSE``) are :mod:`gmnn.ops`'s. A config chooses an entry by its registered name
+(docs/overview.md, "Building a part"); a plugin registers its own the same way and is
+named in ``plugins:``.
+"""
+
+from gmnn.registry import Registry
+
+MIXERS = Registry("mixer")
+SCORING = Registry("scoring")
+INTER_SETS = Registry("inter_set")
+DOWN = Registry("transition_down")
+UP = Registry("transition_up")
+FRAME_ENCODERS = Registry("frame_encoder")
+
+ALL = {r.kind: r for r in (MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS)}
+
+__all__ = ["MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "ALL"]

@@ -1,0 +1,20 @@
+"""The registries of training's choosable parts (docs/overview.md, "Building a part").
+
+A config chooses each with a node ``{name: <registered name>, ...its arguments}``:
+
+* ``OPTIMIZERS``  ``optimizer: {name: adamw, lr: 0.003}``: ``cls(params, **args)`` (torch's)
+* ``SCHEDULERS``  ``scheduler: {name: warmup_cosine, warmup: 0.05}``: ``fn(optimizer, total, **args)``
+  returning the scheduler; ``fn.interval`` is where Lightning steps it (step or epoch)
+* ``LOSSES``      ``loss: {name: focal, gamma: 2.0}``: ``fn(logits, target, weight, ignore_index, **args)``
+
+A plugin registers its own the same way (``@OPTIMIZERS.register("lion")``) and is named
+in ``plugins:``. Filled by :mod:`gmnn.training.optim` and :mod:`gmnn.training.losses`.
+"""
+
+from gmnn.registry import Registry
+
+OPTIMIZERS = Registry("optimizer")
+SCHEDULERS = Registry("scheduler")
+LOSSES = Registry("loss")
+
+__all__ = ["OPTIMIZERS", "SCHEDULERS", "LOSSES"]
