@@ -43,9 +43,10 @@ def variant_config(name: str) -> Dict[str, Any]:
     return cfg
 
 
-def build_variant(name: str, **overrides: Any) -> SegmentationNet:
-    """``SegmentationNet`` with variant ``name``'s config and ``overrides`` (merged per key)."""
-    return SegmentationNet(**{**variant_config(name), **overrides})
+def build_variant(variant: str, /, **overrides: Any) -> SegmentationNet:
+    """``SegmentationNet`` with ``variant``'s config and ``overrides`` (per key; a stored
+    config's own ``name`` may be among them)."""
+    return SegmentationNet(**{**variant_config(variant), **overrides})
 
 
 class VariantBuilder:

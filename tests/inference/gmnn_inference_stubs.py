@@ -66,7 +66,7 @@ def write_checkpoint(path, model: nn.Module, target: str, model_args: Dict[str, 
     """A checkpoint in the layout SegmentationModule writes (state_dict with 'model.' prefix,
     primitive hyper_parameters with the model config, the 'gmnn' meta entry)."""
     model_cfg = {"_target_": target, **model_args}
-    variant = target.rsplit(".", 1)[-1].lower()
+    variant = model_args.get("name") or target.rsplit(".", 1)[-1].lower()  # as variant_of reads a model config
     data = {"source": "synthetic", "window_ms": 100, "stride_ms": None, "n_max": 2048, "use_polarity": False,
             "class_agnostic": False, **(data_config or {})}
     ckpt = {

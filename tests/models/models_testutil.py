@@ -12,9 +12,16 @@ TINY = dict(widths=[8, 16, 16, 32, 32], head_hidden=8)
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
+def _model_file(name: str):
+    """conf/model/<name>.yaml over the configs of its defaults list, as Hydra composes it."""
+    node = OmegaConf.load(CONF / "model" / f"{name}.yaml")
+    parents = [d for d in node.pop("defaults", []) if d != "_self_"]
+    return OmegaConf.merge(*[_model_file(p) for p in parents], node)
+
+
 def model_yaml(name: str, **over):
-    """conf/model/<name>.yaml with overrides merged in (not resolved)."""
-    return OmegaConf.merge(OmegaConf.load(CONF / "model" / f"{name}.yaml"), OmegaConf.create(over))
+    """conf/model/<name>.yaml (over its defaults) with overrides merged in (not resolved)."""
+    return OmegaConf.merge(_model_file(name), OmegaConf.create(over))
 
 
 def graph(n: int, seed: int = 0, dtype=torch.float32, x_dim: int = 0) -> Data:

@@ -183,6 +183,23 @@ def test_registered_models_still_load(tmp_path, target):
         assert torch.equal(back.state_dict()[k], v)
 
 
+def test_a_run_of_a_variant_class_checkpoint_resumes_with_todays_config(tmp_path):
+    from omegaconf import OmegaConf
+
+    from gmnn.models import GMNN
+    from gmnn.training.train import check_resume_checkpoint
+
+    model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5])
+    stored = {k: v for k, v in model.get_config().items() if k != "name"}
+    path = write_checkpoint(tmp_path / "old.ckpt", model, "gmnn.models.GMNN", stored, 2)
+    today = OmegaConf.create({"model": {"_target_": "gmnn.models.SegmentationNet", "name": "gmnn"}})
+    check_resume_checkpoint(str(path), "gmnn", today)  # the same SegmentationNet: accepted
+    with pytest.raises(ValueError, match="holds a 'gmnn' model, but a 'gtnn' model"):
+        check_resume_checkpoint(str(path), "gtnn", today)
+    with pytest.raises(ValueError, match="holds a model of class 'gmnn.models.GMNN'"):
+        check_resume_checkpoint(str(path), "gmnn", OmegaConf.create({"model": {"_target_": "gmnn.models.EVSegNet"}}))
+
+
 def test_the_packaged_checkpoint_written_by_the_variant_class_loads():
     from gmnn.models import SegmentationNet
     from gmnn.pretrained import pretrained_path
