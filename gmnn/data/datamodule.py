@@ -33,6 +33,8 @@ from gmnn.data import cache as window_cache
 from gmnn.data import esd
 from gmnn.data.graphs import graph_from_columns, in_channels as graph_in_channels
 from gmnn.data.transforms import EventAugment, build_augment
+from gmnn.data.validation import check_data_root
+from gmnn.plain import to_plain
 from gmnn.registry import DATA_MODULES
 
 log = logging.getLogger(__name__)
@@ -49,14 +51,7 @@ ESD_LAYOUT = "<root>/ESD-1/<condition>/events/left.mat (training, known objects)
 
 def _plain(obj):
     """OmegaConf containers → plain Python (so nothing Hydra-specific is kept)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover - hydra is a dependency
-        pass
-    return obj
+    return to_plain(obj, strict=False)
 
 
 class WindowDataset(Dataset):
@@ -290,13 +285,7 @@ class EventDataModule(L.LightningDataModule):
     # ---- data discovery and cache ------------------------------------------------
     @staticmethod
     def _check_esd_root(root, camera: str = "left") -> Path:
-        if root is None or str(root).strip() in ("", "???"):
-            raise ValueError(f"data.root is required for data.source=esd: the folder holding {ESD_LAYOUT}")
-        path = Path(str(root)).expanduser()
-        if not path.is_dir():
-            raise FileNotFoundError(f"data.root={path}: no such folder; expected {ESD_LAYOUT}")
-        if not any(path.iterdir()):
-            raise FileNotFoundError(f"data.root={path} is empty; expected {ESD_LAYOUT}")
+        path = check_data_root(root, ESD_LAYOUT)
         try:
             found = esd.find_sequences(path, camera=camera)
         except (FileNotFoundError, ValueError) as err:  # its message names the root and the layout

@@ -26,10 +26,9 @@ from torch.nn import functional as F
 
 from gmnn.models.layers import EdgeNorm, check_channels, row_chunks
 from gmnn.models.neighbourhood import Neighbourhood
+from gmnn.models.registries import INTER_SETS  # noqa: F401  (its home; re-exported here)
 from gmnn.ops import edge_mix
-from gmnn.registry import Registry
 
-INTER_SETS = Registry("inter_set")
 EDGE_IMPLS = ("auto", "kernel", "torch")
 
 

@@ -1,0 +1,17 @@
+# GMNN: Collaborative Contextual Mixing everywhere (docs/models.md). About 3.82 M parameters.
+# CCM (levels 16, 32, 48, 64 with weights 0.1..0.4, then PointMixer's inter-set mixing of
+# the per-edge terms through the inverse map) in the encoder and decoder blocks, CCM
+# aggregation in transition down (FPS /4), transition up through the inverted down map.
+# Every other argument as in segmentation_net.yaml.
+defaults:
+  - segmentation_net
+  - _self_
+name: gmnn
+enc_blocks: [0, 1, 2, 4, 1]
+dec_blocks: [1, 1, 1, 2, 0]
+weights: [0.1, 0.2, 0.3, 0.4]
+mixer_args:
+  score: ccm                   # a SCORING name
+  inter: edges                 # inter-set: PointMixer's, the intra-set's per-edge terms through the
+                               # inverse map (summary: g4(u) over the inter_k map; none)
+  inter_k: null                # inter: summary only (null: the smallest level)
