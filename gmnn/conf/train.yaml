@@ -1,5 +1,5 @@
 # Primary config of `python train.py` (see docs/training.md).
-#   python train.py                                   # GMNN on the synthetic default, object vs background (~16 min on 2 CPU cores)
+#   python train.py                                   # GMNN on the synthetic default, object vs background (10-15 min on 2 CPU cores)
 #   python train.py data=synthetic                    # the same data with the 16 ESD classes
 #   python train.py model=pointmixer trainer=cpu      # another variant
 #   python train.py model=gmnn data=esd data.root=/path/to/ESD experiment=paper

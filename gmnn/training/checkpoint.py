@@ -237,6 +237,11 @@ def check_checkpoint(path: PathLike, expected_variant: Optional[str] = None, plu
     return ckpt, info
 
 
+def model_state(state_dict: Mapping[str, Any]) -> Dict[str, Any]:
+    """The model's own tensors of a Lightning module's state dict (keys ``model.*``, prefix dropped)."""
+    return {k[len("model."):]: v for k, v in state_dict.items() if k.startswith("model.")}
+
+
 def load_model(
     path: PathLike,
     expected_variant: Optional[str] = None,
@@ -257,7 +262,7 @@ def load_model(
     model = build_stored(info["model_config"], MODELS, "model", path)
     if not isinstance(model, torch.nn.Module):
         raise ValueError(f"checkpoint {str(path)!r}: its model class built a {type(model).__name__}, not a torch module")
-    state = {k[len("model.") :]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    state = model_state(ckpt["state_dict"])
     try:
         model.load_state_dict(state, strict=strict)
     except RuntimeError as exc:

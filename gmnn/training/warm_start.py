@@ -14,7 +14,7 @@ from typing import Dict, List, Optional
 import torch
 
 from gmnn.pretrained import PRETRAINED_NAME, resolve_checkpoint
-from gmnn.training.checkpoint import checkpoint_info, read_checkpoint
+from gmnn.training.checkpoint import checkpoint_info, model_state, read_checkpoint
 
 
 def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dict[str, List[str]]:
@@ -30,7 +30,7 @@ def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dic
     stored = ckpt.get("state_dict")
     if not isinstance(stored, dict):
         raise ValueError(f"init_from: checkpoint {str(path)!r} has no 'state_dict' of model weights")
-    stored = {k[len("model."):]: v for k, v in stored.items() if k.startswith("model.")}
+    stored = model_state(stored)
     own = model.state_dict()
     loaded, skipped = [], []
     for name, tensor in own.items():
