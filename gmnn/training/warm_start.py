@@ -9,12 +9,36 @@ with the safe loader (:func:`gmnn.training.checkpoint.read_checkpoint`, weights 
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import torch
 
 from gmnn.pretrained import PRETRAINED_NAME, resolve_checkpoint
 from gmnn.training.checkpoint import checkpoint_info, model_state, read_checkpoint
+
+
+def _matching(model: torch.nn.Module, ckpt: dict, path) -> Tuple[Dict[str, torch.Tensor], List[str], List[str]]:
+    """(the checkpoint's model tensors, the model's names they match by name and shape, the rest)."""
+    stored = ckpt.get("state_dict")
+    if not isinstance(stored, dict):
+        raise ValueError(f"init_from: checkpoint {str(path)!r} has no 'state_dict' of model weights")
+    stored = model_state(stored)
+    loaded, skipped = [], []
+    for name, tensor in model.state_dict().items():
+        src = stored.get(name)
+        (loaded if isinstance(src, torch.Tensor) and src.shape == tensor.shape else skipped).append(name)
+    return stored, loaded, skipped
+
+
+def _fits(loaded: List[str], skipped: List[str], min_share: float) -> bool:
+    return len(loaded) >= min_share * max(len(loaded) + len(skipped), 1)
+
+
+def _copy(model: torch.nn.Module, stored: Dict[str, torch.Tensor], loaded: List[str]) -> None:
+    own = model.state_dict()
+    with torch.no_grad():
+        for name in loaded:
+            own[name].copy_(stored[name].to(own[name].dtype))
 
 
 def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dict[str, List[str]]:
@@ -26,41 +50,30 @@ def warm_start(model: torch.nn.Module, spec: str, min_share: float = 0.5) -> Dic
     ``min_share`` of the model's tensors match: that is another architecture, not a warm start.
     """
     path = resolve_checkpoint(spec)
-    ckpt = read_checkpoint(path)
-    stored = ckpt.get("state_dict")
-    if not isinstance(stored, dict):
-        raise ValueError(f"init_from: checkpoint {str(path)!r} has no 'state_dict' of model weights")
-    stored = model_state(stored)
-    own = model.state_dict()
-    loaded, skipped = [], []
-    for name, tensor in own.items():
-        src = stored.get(name)
-        if isinstance(src, torch.Tensor) and src.shape == tensor.shape:
-            loaded.append(name)
-        else:
-            skipped.append(name)
-    if len(loaded) < min_share * max(len(own), 1):
+    stored, loaded, skipped = _matching(model, read_checkpoint(path), path)
+    if not _fits(loaded, skipped, min_share):
         raise ValueError(
-            f"init_from: checkpoint {str(path)!r} matches only {len(loaded)} of the model's {len(own)} tensors "
-            f"(by name and shape); expected a checkpoint of the same architecture, e.g. of another class count")
-    with torch.no_grad():
-        for name in loaded:
-            own[name].copy_(stored[name].to(own[name].dtype))
+            f"init_from: checkpoint {str(path)!r} matches only {len(loaded)} of the model's {len(loaded) + len(skipped)} "
+            f"tensors (by name and shape); expected a checkpoint of the same architecture, e.g. of another class count")
+    _copy(model, stored, loaded)
     return {"loaded": loaded, "skipped": skipped}
 
 
-def warm_start_for(model: torch.nn.Module, spec: str, variant: str) -> Optional[Dict[str, List[str]]]:
+def warm_start_for(model: torch.nn.Module, spec: str, variant: str,
+                   min_share: float = 0.5) -> Optional[Dict[str, List[str]]]:
     """:func:`warm_start`, except that the name ``"pretrained"`` stands for "the packaged
     model, if it fits": for another variant, or the same variant at another size (fewer than
-    half of the tensors match), it returns None and the caller trains from scratch, so that
-    a recipe can warm-start the default GMNN and still let ``model=pointmixer`` or a
-    narrower GMNN train. A path is always taken strictly."""
-    if str(spec) == PRETRAINED_NAME:
-        path = resolve_checkpoint(spec)
-        if checkpoint_info(read_checkpoint(path), path).get("variant") != variant:
-            return None
-        try:
-            return warm_start(model, spec)
-        except ValueError:
-            return None
-    return warm_start(model, spec)
+    ``min_share`` of the tensors match), it returns None and the caller trains from scratch,
+    so that a recipe can warm-start the default GMNN and still let ``model=pointmixer`` or a
+    narrower GMNN train. A path is always taken strictly. The checkpoint is read once."""
+    if str(spec) != PRETRAINED_NAME:
+        return warm_start(model, spec, min_share)
+    path = resolve_checkpoint(spec)
+    ckpt = read_checkpoint(path)
+    if checkpoint_info(ckpt, path).get("variant") != variant:
+        return None
+    stored, loaded, skipped = _matching(model, ckpt, path)
+    if not _fits(loaded, skipped, min_share):
+        return None
+    _copy(model, stored, loaded)
+    return {"loaded": loaded, "skipped": skipped}
