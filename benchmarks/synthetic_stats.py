@@ -31,20 +31,6 @@ CONDITIONS = (
 )
 
 
-def scene_of(seed: int, n_objects: int, duration_s: float, knobs: dict, **cond):
-    """The scene :func:`simulate` draws for these arguments (same seed, same draws, same order)."""
-    from gmnn.data.events import DAVIS346
-    from gmnn.data.synthetic import generator as g
-    from gmnn.data.synthetic.scene import make_scene
-
-    rng = np.random.default_rng(int(seed))
-    types = g._draw_types(rng, g.KNOWN_TYPES, n_objects)
-    return make_scene(rng, type_ids=types, motion=cond["motion"], speed=float(cond["speed"]),
-                      height_cm=float(cond["height_cm"]), duration_s=duration_s, sensor_size=DAVIS346,
-                      label_dilation_px=g.LABEL_DILATION_PX, contrast=knobs["contrast"], texture=knobs["texture"],
-                      shading=knobs["shading"], table_marks=knobs["table_marks"])
-
-
 def window_stats(stream, scene, t0_us: float, window_us: float = 100_000, cover_us: float = 80_000):
     from gmnn.data.synthetic.render import lookup_labels
 
@@ -94,7 +80,8 @@ def main(argv=None) -> None:
         rows = []
         for seed in range(args.seeds):
             stream, _ = g.simulate(seed, n_objects=args.objects, duration_s=0.4, **cond, **knobs)
-            scene = scene_of(seed, args.objects, 0.4, knobs, **cond)
+            _, _, scene = g.draw_scene(seed, n_objects=args.objects, duration_s=0.4, speed=cond["speed"],
+                                       motion=cond["motion"], height_cm=cond["height_cm"], **knobs)
             rows += [window_stats(stream, scene, k * 100_000) for k in range(4)]
         sizes = np.concatenate([r["sizes"] for r in rows])
         cover = np.concatenate([r["cover"] for r in rows])

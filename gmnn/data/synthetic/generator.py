@@ -130,6 +130,21 @@ def _draw_types(rng, pool: Sequence[int], n: int) -> np.ndarray:
     return np.concatenate([rng.permutation(pool), rng.choice(pool, size=n - len(pool))])
 
 
+def draw_scene(seed: int, *, n_objects: int, motion: str, speed: float, height_cm: float, duration_s: float,
+               object_types: Optional[Sequence[int]] = None, sensor_size=DAVIS346, contrast: float = CONTRAST,
+               texture: float = TEXTURE, shading: float = SHADING, table_marks: float = TABLE_MARKS):
+    """The first draws of :func:`simulate` for ``seed``: ``(rng, type_ids, scene)``, the rng
+    positioned where simulate goes on (so the scene is exactly the one its events show)."""
+    pool = KNOWN_TYPES if object_types is None else check_type_ids(object_types)
+    rng = np.random.default_rng(int(seed))
+    type_ids = _draw_types(rng, pool, int(n_objects))
+    scene = make_scene(rng, type_ids=type_ids, motion=motion, speed=float(speed), height_cm=float(height_cm),
+                       duration_s=float(duration_s), sensor_size=tuple(int(v) for v in sensor_size),
+                       label_dilation_px=LABEL_DILATION_PX, contrast=float(contrast), texture=float(texture),
+                       shading=float(shading), table_marks=float(table_marks))
+    return rng, type_ids, scene
+
+
 def simulate(seed: int, *, n_objects: int = 4, lighting: str = "good", motion: str = "linear",
              speed: float = 0.3, height_cm: float = 82, duration_s: float = 1.0,
              object_types: Optional[Sequence[int]] = None, sensor_size=DAVIS346,
@@ -141,13 +156,9 @@ def simulate(seed: int, *, n_objects: int = 4, lighting: str = "good", motion: s
     knobs (see docs/synthetic.md); the defaults match the real ESD window.
     """
     w, h = _check_args(n_objects, lighting, motion, speed, height_cm, duration_s, sensor_size)
-    pool = KNOWN_TYPES if object_types is None else check_type_ids(object_types)
-    rng = np.random.default_rng(int(seed))
-    type_ids = _draw_types(rng, pool, int(n_objects))
-    scene = make_scene(rng, type_ids=type_ids, motion=motion, speed=float(speed), height_cm=float(height_cm),
-                       duration_s=float(duration_s), sensor_size=(w, h), label_dilation_px=LABEL_DILATION_PX,
-                       contrast=float(contrast), texture=float(texture), shading=float(shading),
-                       table_marks=float(table_marks))
+    rng, type_ids, scene = draw_scene(seed, n_objects=n_objects, motion=motion, speed=speed, height_cm=height_cm,
+                                      duration_s=duration_s, object_types=object_types, sensor_size=(w, h),
+                                      contrast=contrast, texture=texture, shading=shading, table_marks=table_marks)
     rate = float(rng.uniform(*NOISE_HZ[lighting]))  # drawn even when overridden: same scene either way
     if noise_rate_hz is not None:
         rate = _in_range("noise_rate_hz", noise_rate_hz, 0, 100, "a rate per pixel in Hz")
