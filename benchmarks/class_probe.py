@@ -3,6 +3,8 @@
     python benchmarks/class_probe.py data=synthetic                       # the 16-class default data
     python benchmarks/class_probe.py data=synthetic data.n_max=100000     # whole 100 ms windows
     python benchmarks/class_probe.py data=synthetic data.synthetic.n_train=40 data.synthetic.duration_s=0.2
+    python benchmarks/class_probe.py --cnn data=synthetic                 # plus a small CNN on each instance's crop
+    python benchmarks/class_probe.py --cnn --cnn-epochs=8 data=synthetic  # the CNN on fewer passes (default 30)
 
 For every object instance of every window (its events cut out with the true labels, so
 the segmentation is given), a handful of shape statistics — event count, extent along the
@@ -11,6 +13,12 @@ regression fitted on the training split and scored on val and test_known. It is 
 bound on nothing and a lower bound on what the events hold: if a linear model over these
 statistics tells the known classes apart across sequences, the class is in the data the
 network sees and what is missing is learning; if it cannot, more steps will not help.
+With ``--cnn`` a second, stronger oracle is fitted beside it: a small CNN on a
+96 x 96 px crop of each instance's events (event count and mean time per pixel, at the
+sensor's scale, so size is kept), trained with flips and quarter turns. Where the linear
+probe reads a few outline numbers, the CNN sees the outline and the texture edges the
+events draw; its accuracy is closer to what a segmentation network could reach on the
+classes given a perfect object/background split.
 Also prints how many distinct scenes each class appears in per split (a class seen in one
 training scene cannot generalise) and the per-class event shares.
 
@@ -53,8 +61,24 @@ def instance_features(px: np.ndarray, py: np.ndarray, t: np.ndarray) -> np.ndarr
     ])
 
 
+CROP = 96  # px side of the CNN oracle's crop: the largest objects (~100 px) nearly fit
+
+
+def instance_crop(px: np.ndarray, py: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """[2, CROP, CROP] image of one instance centred on its median: log event count, mean time."""
+    cx, cy = np.median(px), np.median(py)
+    ix = np.floor(px - cx + CROP / 2).astype(np.int64)
+    iy = np.floor(py - cy + CROP / 2).astype(np.int64)
+    keep = (ix >= 0) & (ix < CROP) & (iy >= 0) & (iy < CROP)
+    flat = iy[keep] * CROP + ix[keep]
+    count = np.bincount(flat, minlength=CROP * CROP).astype(np.float32)
+    tsum = np.bincount(flat, weights=t[keep] - t.min(), minlength=CROP * CROP).astype(np.float32)
+    mean_t = np.where(count > 0, tsum / np.maximum(count, 1) / max(float(np.ptp(t)), 1e-6), 0)
+    return np.stack([np.log1p(count), mean_t]).reshape(2, CROP, CROP)
+
+
 def collect(dataset, width: int, height: int, min_events: int):
-    feats, labels, scenes = [], [], []
+    feats, labels, scenes, crops = [], [], [], []
     for i in range(len(dataset)):
         g = dataset[i]
         y = g.y.numpy()
@@ -68,9 +92,10 @@ def collect(dataset, width: int, height: int, min_events: int):
             if m.sum() < min_events:
                 continue
             feats.append(instance_features(px[m], py[m], t[m]))
+            crops.append(instance_crop(px[m], py[m], t[m]))
             labels.append(int(c))
             scenes.append(dataset.sequence_index(i))
-    return np.array(feats), np.array(labels), np.array(scenes)
+    return np.array(feats), np.array(labels), np.array(scenes), np.array(crops)
 
 
 def fit_softmax(x, y, num_classes, steps=2000, wd=1e-3):
@@ -88,11 +113,55 @@ def fit_softmax(x, y, num_classes, steps=2000, wd=1e-3):
     return lin
 
 
+def fit_cnn(x, y, num_classes, epochs=30, seed=0):
+    """A 4-stage CNN on the crops, AdamW with random flips and quarter turns (the classes are
+    rotation-invariant on the table); returns the model in eval mode."""
+    torch.manual_seed(seed)
+    def stage(cin, cout):
+        return [torch.nn.Conv2d(cin, cout, 3, padding=1), torch.nn.BatchNorm2d(cout), torch.nn.ReLU(),
+                torch.nn.MaxPool2d(2)]
+    net = torch.nn.Sequential(*stage(2, 16), *stage(16, 32), *stage(32, 64), *stage(64, 96),
+                              torch.nn.AdaptiveAvgPool2d(1), torch.nn.Flatten(), torch.nn.Dropout(0.2),
+                              torch.nn.Linear(96, num_classes))
+    xt, yt = torch.tensor(x), torch.tensor(y)
+    opt = torch.optim.AdamW(net.parameters(), lr=3e-3, weight_decay=1e-3)
+    steps = epochs * ((len(xt) + 63) // 64)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=steps)
+    net.train()
+    for _ in range(epochs):
+        for idx in torch.randperm(len(xt)).split(64):
+            xb = xt[idx]
+            if torch.rand(()) < 0.5:
+                xb = xb.flip(-1)
+            xb = torch.rot90(xb, int(torch.randint(4, ())), dims=(-2, -1))
+            loss = torch.nn.functional.cross_entropy(net(xb), yt[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+    return net.eval()
+
+
+def report(name, predict, splits):
+    for split in ("train", "val", "test_known"):
+        y = splits[split][1]
+        pred = predict(split)
+        acc = float((pred == y).mean())
+        present = np.unique(y)
+        chance = max(float((y == c).mean()) for c in present)
+        per = " ".join(f"{c}:{(pred[y == c] == c).mean():.2f}" for c in present)
+        print(f"{name} {split:>10}: instance accuracy {acc:.3f} (majority class {chance:.3f}); per class {per}",
+              flush=True)
+
+
 def main(argv=None) -> None:
     from gmnn.training.config import compose
     from gmnn.training.train import instantiate_clearly, validate_config
 
-    overrides = list(sys.argv[1:] if argv is None else argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    cnn = "--cnn" in args
+    epochs = [int(a.split("=", 1)[1]) for a in args if a.startswith("--cnn-epochs=")] or [30]
+    overrides = [a for a in args if a != "--cnn" and not a.startswith("--cnn-epochs=")]
     cfg = compose("train", ["output_dir=outputs/class_probe", "data.progress=false", "data.augment.enabled=false"]
                   + overrides)
     validate_config(cfg)
@@ -106,24 +175,23 @@ def main(argv=None) -> None:
     for split in ("train", "val", "test_known"):
         ds = dm.dataset(split)
         splits[split] = collect(ds, width, height, min_events=20)
-        x, y, s = splits[split]
+        x, y, s, _ = splits[split]
         per_class = defaultdict(set)
         for c, sc in zip(y, s):
             per_class[int(c)].add(int(sc))
         print(f"{split}: {len(ds)} windows, {len(y)} object instances; scenes per class: "
               + " ".join(f"{c}:{len(per_class.get(c, ()))}" for c in range(1, 11)), flush=True)
-    x_tr, y_tr, _ = splits["train"]
+    x_tr, y_tr = splits["train"][:2]
     mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-6
     lin = fit_softmax((x_tr - mu) / sd, y_tr, num_classes)
-    for split in ("train", "val", "test_known"):
-        x, y, _ = splits[split]
+    with torch.no_grad():
+        report("linear", lambda sp: lin(torch.tensor((splits[sp][0] - mu) / sd, dtype=torch.float32))
+               .argmax(1).numpy(), splits)
+    if cnn:
+        net = fit_cnn(splits["train"][3], y_tr, num_classes, epochs=epochs[-1])
         with torch.no_grad():
-            pred = lin(torch.tensor((x - mu) / sd, dtype=torch.float32)).argmax(1).numpy()
-        acc = float((pred == y).mean())
-        present = np.unique(y)
-        chance = max(float((y == c).mean()) for c in present)
-        per = " ".join(f"{c}:{(pred[y == c] == c).mean():.2f}" for c in present)
-        print(f"{split:>10}: instance accuracy {acc:.3f} (majority class {chance:.3f}); per class {per}")
+            report("cnn", lambda sp: torch.cat([net(b) for b in torch.tensor(splits[sp][3]).split(256)])
+                   .argmax(1).numpy(), splits)
 
 
 if __name__ == "__main__":

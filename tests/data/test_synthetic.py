@@ -327,3 +327,22 @@ def test_default_plan_covers_the_conditions():
     assert len({j["condition"] for j in jobs if j["part"] == "ESD-1"}) == 36
     assert all(j["object_types"] == list(range(11, 16)) for j in test)
     assert jobs == synthetic.plan_sequences(synthetic.DEFAULT_DATASET)  # deterministic
+
+
+def test_calibration_knobs_reach_the_generator_and_leave_old_specs_valid(tmp_path):
+    base, textured = SyntheticDatasetSpec(**TINY), SyntheticDatasetSpec(**TINY, texture=0.6)
+    assert "texture" not in base.to_json() and base.calibration() == {}  # records written before the knob match
+    assert textured.to_json()["texture"] == 0.6
+    jobs = synthetic.plan_sequences(textured)
+    assert all(j["calibration"] == {"texture": 0.6} for j in jobs)
+    assert all("calibration" not in j for j in synthetic.plan_sequences(base))
+    with pytest.raises(ValueError, match="texture"):
+        SyntheticDatasetSpec(texture=-0.1)
+    with pytest.raises(ValueError, match="contrast"):
+        SyntheticDatasetSpec(contrast="high")
+    # stronger object patterns give the objects more events: the knob is applied, not only recorded
+    ensure_dataset(tmp_path / "a", base, progress=False)
+    ensure_dataset(tmp_path / "b", textured, progress=False)
+    counts = [sum(s["n_events"] for s in json.loads((tmp_path / r / "synthetic_spec.json").read_text())["sequences"])
+              for r in ("a", "b")]
+    assert counts[1] > counts[0]

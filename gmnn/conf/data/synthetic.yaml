@@ -48,6 +48,8 @@ synthetic:                # gmnn.data.synthetic.SyntheticDatasetSpec; any change
   seed: 0
   n_objects_train: [2, 8]
   n_objects_test: [2, 5]
+  contrast: null          # generator calibration (docs/synthetic.md): null = the calibrated value
+  texture: null           # object pattern amplitude; null = the calibrated 0.2
 # read by model configs as ${data.num_classes} / ${data.in_channels}; checked against the settings
 num_classes: 16           # 2 when class_agnostic
 in_channels: 0            # 1 when use_polarity

@@ -60,6 +60,9 @@ class SyntheticDatasetSpec:
     heights_cm: Tuple[int, ...] = HEIGHTS_CM
     noise_hz_good: Tuple[float, float] = NOISE_HZ["good"]  # background activity per pixel, drawn per sequence
     noise_hz_low: Tuple[float, float] = NOISE_HZ["low"]
+    # calibration knobs of the generator (generator.CONTRAST / TEXTURE); None = the calibrated value
+    contrast: Optional[float] = None
+    texture: Optional[float] = None
 
     def __post_init__(self):
         for name in ("n_objects_train", "n_objects_test", "speeds", "motions", "lightings", "heights_cm",
@@ -91,6 +94,11 @@ class SyntheticDatasetSpec:
             if len(lo_hi) != 2 or not 0 <= float(lo_hi[0]) <= float(lo_hi[1]) <= 100:
                 raise ValueError(f"SyntheticDatasetSpec.{name}: expected (min, max) Hz with 0 <= min <= max <= 100, "
                                  f"got {lo_hi!r}")
+        for name in ("contrast", "texture"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 2):
+                raise ValueError(f"SyntheticDatasetSpec.{name}: expected null (the calibrated value) or a number "
+                                 f"in [0, 2], got {v!r}")
         if not self.speeds or any(not 0.01 <= float(s) <= 3 for s in self.speeds):
             raise ValueError(f"SyntheticDatasetSpec.speeds: expected speeds in m/s within 0.01–3, got {self.speeds!r}")
         if not self.heights_cm or any(not 30 <= float(h) <= 200 for h in self.heights_cm):
@@ -98,9 +106,16 @@ class SyntheticDatasetSpec:
                              f"got {self.heights_cm!r}")
 
     def to_json(self) -> Dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))
+        # knobs left at None are omitted, so datasets written before the knobs existed stay valid
+        d = {k: v for k, v in asdict(self).items() if not (k in _CALIBRATION and v is None)}
+        return json.loads(json.dumps(d))
+
+    def calibration(self) -> Dict[str, float]:
+        """The generator knobs this spec sets (keyword arguments of ``simulate``)."""
+        return {k: float(getattr(self, k)) for k in _CALIBRATION if getattr(self, k) is not None}
 
 
+_CALIBRATION = ("contrast", "texture")
 DEFAULT_DATASET = SyntheticDatasetSpec()
 
 
@@ -126,6 +141,7 @@ def plan_sequences(spec: SyntheticDatasetSpec) -> List[Dict[str, Any]]:
                                "height_cm": height},
                 "object_types": list(PARTS[part]),
                 "noise_rate_hz": round(noise, 4),
+                **({"calibration": spec.calibration()} if spec.calibration() else {}),
             })
     return jobs
 
@@ -142,7 +158,8 @@ def _generate_one(args) -> Dict[str, Any]:
     c = job["conditions"]
     stream, depth = simulate(job["seed"], n_objects=c["n_objects"], lighting=c["lighting"], motion=c["motion"],
                              speed=c["speed"], height_cm=c["height_cm"], duration_s=duration_s,
-                             object_types=job["object_types"], noise_rate_hz=job["noise_rate_hz"])
+                             object_types=job["object_types"], noise_rate_hz=job["noise_rate_hz"],
+                             **job.get("calibration", {}))
     if job["part"] == "ESD-2":
         lab = stream.events["label"]
         lab[lab > 0] -= ESD2_WRITE_OFFSET
