@@ -34,6 +34,7 @@ SPEC_FILE = "synthetic_spec.json"
 PARTS = {"ESD-1": KNOWN_TYPES, "ESD-2": UNKNOWN_TYPES}
 ESD2_WRITE_OFFSET = 10  # types 11–15 are stored as 1–5 in ESD-2
 _T0_NS = 1_650_000_000 * 10 ** 9  # a ROS-clock-like epoch in ns, as real ESD files carry
+_CALIBRATION = ("contrast", "texture")  # spec fields passed to simulate() when set
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,6 @@ class SyntheticDatasetSpec:
         return {k: float(getattr(self, k)) for k in _CALIBRATION if getattr(self, k) is not None}
 
 
-_CALIBRATION = ("contrast", "texture")
 DEFAULT_DATASET = SyntheticDatasetSpec()
 
 
