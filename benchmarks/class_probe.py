@@ -27,6 +27,7 @@ Positional arguments are Hydra overrides of conf/train.yaml, as in learning_prob
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -158,12 +159,13 @@ def main(argv=None) -> None:
     from gmnn.training.config import compose
     from gmnn.training.train import instantiate_clearly, validate_config
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    cnn = "--cnn" in args
-    epochs = [int(a.split("=", 1)[1]) for a in args if a.startswith("--cnn-epochs=")] or [30]
-    overrides = [a for a in args if a != "--cnn" and not a.startswith("--cnn-epochs=")]
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cnn", action="store_true", help="also fit the CNN oracle on each instance's crop")
+    ap.add_argument("--cnn-epochs", type=int, default=30)
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
+    args = ap.parse_args(argv)
     cfg = compose("train", ["output_dir=outputs/class_probe", "data.progress=false", "data.augment.enabled=false"]
-                  + overrides)
+                  + args.overrides)
     validate_config(cfg)
     dm = instantiate_clearly(cfg.data, "data", _convert_="all")
     dm.prepare_data()
@@ -187,8 +189,8 @@ def main(argv=None) -> None:
     with torch.no_grad():
         report("linear", lambda sp: lin(torch.tensor((splits[sp][0] - mu) / sd, dtype=torch.float32))
                .argmax(1).numpy(), splits)
-    if cnn:
-        net = fit_cnn(splits["train"][3], y_tr, num_classes, epochs=epochs[-1])
+    if args.cnn:
+        net = fit_cnn(splits["train"][3], y_tr, num_classes, epochs=args.cnn_epochs)
         with torch.no_grad():
             report("cnn", lambda sp: torch.cat([net(b) for b in torch.tensor(splits[sp][3]).split(256)])
                    .argmax(1).numpy(), splits)
