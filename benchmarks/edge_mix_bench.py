@@ -2,6 +2,7 @@
 
     python benchmarks/edge_mix_bench.py                 # forward of 1 x 10000 events, train step 4 x 5000
     python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --impls torch,kernels
+    python benchmarks/edge_mix_bench.py --impls no_gsum,kernels      # the gather-sum backward kernel
     python benchmarks/edge_mix_bench.py --threads 1 --cpu-time --blocks   # one CCM block per resolution
 
 Both paths compute the same function (tests/models/test_edge_mix_kernel.py, test_score_fold_kernel.py); only
@@ -31,24 +32,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from models_bench import graph, kdtree_query  # noqa: E402
 
 from gmnn.models import GMNN, CCMMixer  # noqa: E402
+from gmnn.models.gather_sum import GatherSum  # noqa: E402
 from gmnn.models.mixers import IntraSet  # noqa: E402
 from torch_geometric.data import Batch  # noqa: E402
 
-IMPLS = ("torch", "edge", "kernels")
+IMPLS = ("torch", "edge", "kernels", "no_gsum")
 CLOCK = time.perf_counter
 
 
 def set_impl(model, impl: str) -> None:
     """``torch``: the tensor paths (main before issue 14's kernels); ``edge``: the edge inter-set
     kernel forced everywhere, scores on the tensor path; ``kernels``: the defaults (``auto``: both
-    kernels where gmnn.ops.edge_mix.pays says they are faster)."""
+    kernels where gmnn.ops.edge_mix.pays says they are faster, the gather-sum backward kernel);
+    ``no_gsum``: the defaults but the gather-sum backward on its chunked tensor path."""
     if impl not in IMPLS:
         raise SystemExit(f"--impls: expected names among {IMPLS}, got {impl!r}")
+    GatherSum.backward_impl = "auto" if impl in ("edge", "kernels") else "torch"
     for m in model.modules():
         if isinstance(m, CCMMixer):
-            m.edge_impl = {"torch": "torch", "edge": "kernel", "kernels": "auto"}[impl]
+            m.edge_impl = {"torch": "torch", "edge": "kernel", "kernels": "auto", "no_gsum": "auto"}[impl]
         if isinstance(m, IntraSet):
-            m.score_impl = "auto" if impl == "kernels" else "torch"
+            m.score_impl = "auto" if impl in ("kernels", "no_gsum") else "torch"
 
 
 def blocks(repeats: int) -> None:

@@ -1,4 +1,4 @@
-"""Operator benchmark: kNN backends, multi-level kNN, FPS samplers, inverse map.
+"""Operator benchmark: kNN backends, multi-level kNN, FPS samplers, inverse map, gather-sum backward.
 
     python benchmarks/ops_bench.py [--n 10000] [--repeat 5] [--json PATH]
 
@@ -186,6 +186,26 @@ def bench_inverse(table: Table, pos: torch.Tensor, repeat: int, scipy_ms: Option
         table.add("inverse", what, timing, baseline=scipy_ms)
 
 
+def bench_gather_sum(table: Table, pos: torch.Tensor, repeat: int, scipy_ms: Optional[float]):
+    """The backward of CCM's weighted gather-sum (gmnn.models.gather_sum) at two resolutions'
+    widths: the chunked tensor version against the one-pass kernel (gmnn.ops.gather_sum_grad)."""
+    from gmnn.models.gather_sum import chunked_backward
+    from gmnn.ops.gather_sum_grad import gather_sum_backward
+
+    gen = torch.Generator().manual_seed(2)
+    fns = {}
+    for n, c, h in ((pos.shape[0], 32, 4), (pos.shape[0] // 4, 64, 8)):
+        idx = knn(pos[:n], pos[:n], K)
+        v = torch.randn(n, c, generator=gen)
+        w = torch.rand(h, n, K, generator=gen).softmax(-1)
+        g = torch.randn(n, c, generator=gen)
+        tag = f"N={n}, C={c}, H={h}"
+        fns[f"backward, tensor (chunked), {tag}"] = lambda v=v, idx=idx, w=w, g=g: chunked_backward(v, idx, w, g)
+        fns[f"backward, kernel, {tag}"] = lambda v=v, idx=idx, w=w, g=g: gather_sum_backward(v, idx, w, g)
+    for what, timing in time_round_robin(fns, repeat).items():
+        table.add("gsum", what, timing, baseline=scipy_ms)
+
+
 def header(args) -> Dict[str, object]:
     info = {
         "n": args.n, "repeat": args.repeat, "seed": args.seed, "k": K,
@@ -228,7 +248,7 @@ def main(argv=None) -> int:
     pos = event_like_points(args.n, args.seed)
     table = Table()
     scipy_ms = bench_knn(table, pos, args.repeat)
-    for bench in (bench_fps, bench_inverse):
+    for bench in (bench_fps, bench_inverse, bench_gather_sum):
         try:
             bench(table, pos, args.repeat, scipy_ms)
         except Exception:  # report, keep the rest of the table

@@ -4,13 +4,14 @@
 aggregation of CCM. Autograd through index_select + matmul saves the gathered
 [H, n, k, C/H] neighbour features (n = 20000, k = 64, C = 32: 164 MB per block)
 and runs the slow dense gather in the forward. :class:`GatherSum` runs the forward
-as sparse-CSR x dense products (no gather) and, in backward, recomputes the
-gather in row chunks of bounded size:
+as sparse-CSR x dense products (no gather); its backward
 
-* grad_values = the transposed products, as one index_add per chunk;
-* grad_w[h, i, s] = <grad_out[i, h], values[idx[i, s], h]> from the chunk's gather.
+* grad_values = the transposed products (each pair sends w * grad_out to its source);
+* grad_w[h, i, s] = <grad_out[i, h], values[idx[i, s], h]>
 
-It saves only values, idx and w. Results equal :func:`weighted_gather`
+runs on CPU as one pass over the pairs (:mod:`gmnn.ops.gather_sum_grad`, 4-9x faster
+than the tensor version here), elsewhere as :func:`chunked_backward`, which recomputes
+the gather in row chunks of bounded size. It saves only values, idx and w. Results equal :func:`weighted_gather`
 up to float summation order (tests: tests/models/test_gather_sum.py).
 """
 
@@ -20,6 +21,8 @@ import warnings
 
 import torch
 from torch.autograd.function import once_differentiable
+
+from gmnn.ops import gather_sum_grad
 
 # Rows per backward chunk are chosen so that a chunk's gather holds at most this
 # many elements (16 MiB of float32): memory stays bounded whatever n is.
@@ -87,6 +90,10 @@ def csr_weighted_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Ten
 
 
 class GatherSum(torch.autograd.Function):
+    # "auto": the one-pass kernel (gmnn.ops.gather_sum_grad) where it runs, else the chunked
+    # tensor backward below; "torch" forces the latter (tests, benchmarks); no config key
+    backward_impl = "auto"
+
     @staticmethod
     def forward(ctx, values, idx, weights):
         ctx.save_for_backward(values, idx, weights)
@@ -98,27 +105,37 @@ class GatherSum(torch.autograd.Function):
     def backward(ctx, grad_out):
         values, idx, weights = ctx.saved_tensors
         need_v, _, need_w = ctx.needs_input_grad
-        n, k = idx.shape
-        h = weights.shape[0]
-        ns, c_all = values.shape
-        c = c_all // h
-        v = values.view(ns, h, c)
-        g = grad_out.reshape(n, h, c)
-        grad_v = torch.zeros_like(values).view(ns, h, c) if need_v else None
-        grad_w = torch.empty_like(weights) if need_w else None
-        rows = max(1, CHUNK_ELEMENTS // max(1, k * c_all))
-        for r0 in range(0, n, rows):
-            r1 = min(n, r0 + rows)
-            ix = idx[r0:r1].reshape(-1)
-            gc = g[r0:r1].transpose(0, 1)                                    # [H, m, C/H]
-            if need_w:
-                nb = v.index_select(0, ix).view(r1 - r0, k, h, c).permute(2, 0, 1, 3)  # [H, m, k, C/H]
-                grad_w[:, r0:r1] = torch.matmul(nb, gc.unsqueeze(3)).squeeze(3)
-            if need_v:
-                # each edge (i, s) sends w[h, i, s] * grad_out[i, h] to its source idx[i, s]
-                msg = weights[:, r0:r1].unsqueeze(3) * gc.unsqueeze(2)        # [H, m, k, C/H]
-                grad_v.index_add_(0, ix, msg.permute(1, 2, 0, 3).reshape(-1, h, c))
-        return (grad_v.view(ns, c_all) if need_v else None), None, grad_w
+        if GatherSum.backward_impl == "auto" and gather_sum_grad.supported(values, weights, grad_out):
+            grad_v, grad_w = gather_sum_grad.gather_sum_backward(values, idx, weights, grad_out, need_v, need_w)
+        else:
+            grad_v, grad_w = chunked_backward(values, idx, weights, grad_out, need_v, need_w)
+        return grad_v, None, grad_w
+
+
+def chunked_backward(values, idx, weights, grad_out, need_v: bool = True, need_w: bool = True):
+    """(grad_values, grad_weights) of the weighted gather-sum with tensor ops, the gather
+    recomputed in row chunks of at most CHUNK_ELEMENTS elements (any device)."""
+    n, k = idx.shape
+    h = weights.shape[0]
+    ns, c_all = values.shape
+    c = c_all // h
+    v = values.view(ns, h, c)
+    g = grad_out.reshape(n, h, c)
+    grad_v = torch.zeros_like(values).view(ns, h, c) if need_v else None
+    grad_w = torch.empty_like(weights) if need_w else None
+    rows = max(1, CHUNK_ELEMENTS // max(1, k * c_all))
+    for r0 in range(0, n, rows):
+        r1 = min(n, r0 + rows)
+        ix = idx[r0:r1].reshape(-1)
+        gc = g[r0:r1].transpose(0, 1)                                    # [H, m, C/H]
+        if need_w:
+            nb = v.index_select(0, ix).view(r1 - r0, k, h, c).permute(2, 0, 1, 3)  # [H, m, k, C/H]
+            grad_w[:, r0:r1] = torch.matmul(nb, gc.unsqueeze(3)).squeeze(3)
+        if need_v:
+            # each edge (i, s) sends w[h, i, s] * grad_out[i, h] to its source idx[i, s]
+            msg = weights[:, r0:r1].unsqueeze(3) * gc.unsqueeze(2)        # [H, m, k, C/H]
+            grad_v.index_add_(0, ix, msg.permute(1, 2, 0, 3).reshape(-1, h, c))
+    return (grad_v.view(ns, c_all) if need_v else None), grad_w
 
 
 def gather_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
@@ -126,4 +143,4 @@ def gather_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -
     return GatherSum.apply(values, idx, weights)
 
 
-__all__ = ["gather_sum", "GatherSum", "CHUNK_ELEMENTS", "weighted_gather", "csr_weighted_sum", "csr_heads", "csr_index"]
+__all__ = ["gather_sum", "GatherSum", "chunked_backward", "CHUNK_ELEMENTS", "weighted_gather", "csr_weighted_sum", "csr_heads", "csr_index"]

@@ -1,4 +1,4 @@
-"""gather_sum (CSR forward, recomputed chunked backward) equals the plain autograd gather."""
+"""gather_sum (CSR forward; one-pass kernel or recomputed chunked backward) equals the plain autograd gather."""
 
 import importlib
 
@@ -21,8 +21,15 @@ def _case(n=300, ns=400, k=16, c=32, heads=4, seed=0, dtype=torch.float32):
     return values, idx, w
 
 
+@pytest.fixture(params=["auto", "torch"])
+def backward_impl(request, monkeypatch):
+    """Both backwards: the kernel (gmnn.ops.gather_sum_grad, CPU) and the chunked tensor one."""
+    monkeypatch.setattr(gs_mod.GatherSum, "backward_impl", request.param)
+    return request.param
+
+
 @pytest.mark.parametrize("heads,chunk", [(4, None), (1, None), (32, None), (4, 1000)])
-def test_forward_and_gradients_equal_the_gather(monkeypatch, heads, chunk):
+def test_forward_and_gradients_equal_the_gather(monkeypatch, backward_impl, heads, chunk):
     if chunk is not None:  # several backward chunks
         monkeypatch.setattr(gs_mod, "CHUNK_ELEMENTS", chunk)
     values, idx, w = _case(heads=heads)
@@ -39,7 +46,7 @@ def test_forward_and_gradients_equal_the_gather(monkeypatch, heads, chunk):
     torch.testing.assert_close(grads[1][1], grads[0][1], atol=1e-5, rtol=1e-5)
 
 
-def test_gradcheck_float64_with_repeated_indices():
+def test_gradcheck_float64_with_repeated_indices(backward_impl):
     # padded rows repeat an index: both slots must receive their own weight gradient
     values, idx, w = _case(n=12, ns=5, k=8, c=8, heads=2, dtype=torch.float64)
     assert bool((idx[:, 1:] == idx[:, :-1]).any())
@@ -57,3 +64,46 @@ def test_auto_uses_recompute_with_grad_and_csr_without():
     torch.testing.assert_close(out.detach(), ref, atol=1e-5, rtol=1e-5)
     with torch.no_grad():
         torch.testing.assert_close(aggregate(values, idx, w), ref, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("need", ["values", "weights", "both"])
+def test_kernel_backward_equals_the_chunked_one(monkeypatch, threads, need):
+    """Rows split over several threads (each with its own grad_values buffer) and only one of
+    the two gradients asked for give the tensor version's numbers; a transition-like map
+    (queries != sources, many sources never gathered) included."""
+    from gmnn.ops import gather_sum_grad
+
+    monkeypatch.setattr(gather_sum_grad, "PARALLEL_PAIRS", 1)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: threads)
+    values, idx, w = _case(n=90, ns=400, k=16, c=32, heads=4, dtype=torch.float64)
+    g = torch.randn(idx.shape[0], values.shape[1], generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    need_v, need_w = need in ("values", "both"), need in ("weights", "both")
+    got = gather_sum_grad.gather_sum_backward(values, idx, w, g, need_v, need_w)
+    want = gs_mod.chunked_backward(values, idx, w, g, need_v, need_w)
+    for a, b in zip(got, want):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-12)
+    assert got[0] is None or bool((got[0][idx.unique()].abs().sum(1) > 0).all())
+
+
+def test_kernel_backward_rejects_shapes_that_do_not_fit():
+    from gmnn.ops import gather_sum_grad
+
+    values, idx, w = _case(n=20, ns=30, k=8, c=8, heads=2)
+    with pytest.raises(ValueError, match="weights \\[H, n, k\\]"):
+        gather_sum_grad.gather_sum_backward(values, idx, w[:, :10], torch.zeros(20, 8))
+
+
+def test_backward_runs_the_kernel_on_cpu_unless_told_otherwise(monkeypatch):
+    from gmnn.ops import gather_sum_grad
+
+    calls = []
+    real = gather_sum_grad.gather_sum_backward
+    monkeypatch.setattr(gather_sum_grad, "gather_sum_backward", lambda *a: calls.append(1) or real(*a))
+    values, idx, w = _case()
+    for impl, expected in (("auto", 1), ("torch", 1)):
+        monkeypatch.setattr(gs_mod.GatherSum, "backward_impl", impl)
+        gs_mod.gather_sum(values.clone().requires_grad_(True), idx, w).sum().backward()
+        assert len(calls) == expected

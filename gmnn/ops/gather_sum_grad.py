@@ -1,0 +1,101 @@
+"""The backward of CCM's weighted gather-sum in one pass over the pairs (numba, CPU).
+
+Forward (:func:`gmnn.models.gather_sum.gather_sum`): ``out[i, h] = sum_s w[h, i, s] * v[idx[i, s], h]``
+(head h owns channels h*c ... (h+1)*c - 1). Given g = d loss / d out:
+
+    grad_w[h, i, s] = <g[i, h], v[idx[i, s], h]>
+    grad_v[j, h]    = sum over pairs (i, s) with idx[i, s] = j of w[h, i, s] * g[i, h]
+
+The tensor version gathers v per pair, permutes it head-major, multiplies and scatters
+back with ``index_add``: four passes over [n, k, C] buffers. Here each pair reads
+its neighbour's row once and both results are formed from it; nothing per pair is
+stored. Threads take whole rows; each adds into its own grad_v buffer (summed at the
+end), so no two threads write the same memory. Kernels release the GIL; work is split
+over ``torch.get_num_threads()`` Python threads (as :mod:`gmnn.ops.knn_grid`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import torch
+
+from gmnn.ops.knn_grid import _executor
+
+# reassoc/contract let LLVM vectorise the channel loops
+_NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
+
+# Below this many pairs one thread runs the whole call (thread hand-off costs ~50 us).
+PARALLEL_PAIRS = 1 << 14
+
+
+@numba.jit(**_NB)
+def _backward_rows(v, idx, w, g, r0, r1, need_w, need_v, gw, gv):
+    """Rows r0..r1: gw [H, n, k] (those rows), gv [Ns, C] (this worker's buffer, added into)."""
+    k = idx.shape[1]
+    H = w.shape[0]
+    c = v.shape[1] // H
+    for i in range(r0, r1):
+        for s in range(k):
+            j = idx[i, s]
+            for h in range(H):
+                o = h * c
+                if need_w:
+                    acc = 0.0
+                    for q in range(c):
+                        acc += g[i, o + q] * v[j, o + q]
+                    gw[h, i, s] = acc
+                if need_v:
+                    a = w[h, i, s]
+                    for q in range(c):
+                        gv[j, o + q] += a * g[i, o + q]
+
+
+def _row_ranges(n: int, k: int, workers: int):
+    if workers <= 1 or n * k < PARALLEL_PAIRS:
+        return [(0, n)]
+    b = np.linspace(0, n, workers + 1).astype(np.int64)
+    return [(int(x), int(y)) for x, y in zip(b[:-1], b[1:]) if y > x]
+
+
+def supported(*tensors: torch.Tensor) -> bool:
+    """Whether :func:`gather_sum_backward` runs these tensors (CPU, float32/float64, one dtype)."""
+    return all(t.device.type == "cpu" and t.dtype == tensors[0].dtype for t in tensors) \
+        and tensors[0].dtype in (torch.float32, torch.float64)
+
+
+def gather_sum_backward(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor, grad_out: torch.Tensor,
+                        need_values: bool = True, need_weights: bool = True):
+    """(grad_values [Ns, C] or None, grad_weights [H, n, k] or None) of the module docstring.
+
+    values [Ns, C], idx [n, k] (every entry < Ns), weights [H, n, k], grad_out [n, C].
+    """
+    n, k = idx.shape
+    H = weights.shape[0]
+    ns, C = values.shape
+    if weights.shape != (H, n, k) or grad_out.shape != (n, C) or C % H:
+        raise ValueError(f"gather_sum_backward: shapes values {tuple(values.shape)}, idx {tuple(idx.shape)}, "
+                         f"weights {tuple(weights.shape)}, grad_out {tuple(grad_out.shape)} do not fit "
+                         f"values [Ns, C], idx [n, k], weights [H, n, k], grad_out [n, C] with H dividing C")
+    v, w, g = (t.detach().contiguous() for t in (values, weights, grad_out))
+    ix = idx.contiguous().long()
+    ranges = _row_ranges(n, k, torch.get_num_threads())
+    gw = torch.empty_like(w) if need_weights else w.new_empty(1, 1, 1)
+    gv = torch.zeros(len(ranges) if need_values else 1, ns if need_values else 1, C, dtype=v.dtype)
+    args = [t.numpy() for t in (v, ix, w, g)]
+    gwn, gvn = gw.numpy(), gv.numpy()
+
+    def call(slot, r0, r1):
+        _backward_rows(*args, r0, r1, need_weights, need_values, gwn, gvn[slot if need_values else 0])
+
+    if len(ranges) == 1:
+        call(0, *ranges[0])
+    else:
+        jobs = [_executor(len(ranges)).submit(call, s, a, b) for s, (a, b) in enumerate(ranges)]
+        for job in jobs:
+            job.result()
+    grad_v = (gv[0] if len(ranges) == 1 else gv.sum(0)) if need_values else None
+    return grad_v, (gw if need_weights else None)
+
+
+__all__ = ["gather_sum_backward", "supported", "PARALLEL_PAIRS"]
