@@ -58,8 +58,15 @@ def main(argv=None) -> None:
                     help="score at most this many batches of each split (default: all; large datasets)")
     ap.add_argument("--init-from", default=None,
                     help="warm start: a checkpoint (or 'pretrained') whose tensors of matching name and shape are loaded")
+    ap.add_argument("--tensor-backward", action="store_true",
+                    help="the gather-sum backward on its chunked tensor path (main before gmnn.ops.gather_sum_grad): "
+                         "checks that the kernel leaves learning unchanged")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
     args = ap.parse_args(argv)
+    if args.tensor_backward:
+        from gmnn.models.gather_sum import GatherSum
+
+        GatherSum.backward_impl = "torch"
 
     from gmnn.training.config import compose
     from gmnn.training.train import build_module, instantiate_clearly, validate_config

@@ -5,6 +5,7 @@
     python benchmarks/models_bench.py --threads 1 --variants gmnn,gtnn
     python benchmarks/models_bench.py --quick --no-ccm --variants evsegnet,ess   # frame baselines
     python benchmarks/models_bench.py --profile --variants gmnn,gtnn   # + per-stage table of gmnn
+    python benchmarks/models_bench.py --quick --no-ccm --variants gmnn,gmnn@inter_k=16   # mixer_args changed
 
 Columns (eval mode under torch.inference_mode unless said otherwise):
   seq ms       forward of one N-event graph (batch 1, "sequential mode"), median and
@@ -97,8 +98,29 @@ def graph(n: int, seed: int) -> Data:
 
 
 def build(name):
+    """A variant by name; ``gmnn@inter_k=16`` (``@key=value``, several joined by ``@``): with
+    those ``mixer_args`` over the variant's own (integers, floats or strings)."""
+    base, *pairs = name.split("@")
+    if base not in VARIANTS:
+        raise SystemExit(f"--variants: unknown variant {base!r} (known: {', '.join(VARIANTS)})")
+    extra = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--variants: expected key=value after '@' in {name!r}, got {pair!r}")
+        for cast in (int, float, str):
+            try:
+                extra[key] = cast(value)
+                break
+            except ValueError:
+                continue
     torch.manual_seed(0)
-    return VARIANTS[name](num_classes=16)
+    if not extra:
+        return VARIANTS[base](num_classes=16)
+    defaults = getattr(VARIANTS[base], "DEFAULTS", {}).get("mixer_args")
+    if defaults is None:
+        raise SystemExit(f"--variants: {base!r} has no mixer_args to change ({name!r})")
+    return VARIANTS[base](num_classes=16, mixer_args={**defaults, **extra})
 
 
 def kdtree_query(pos: torch.Tensor):
@@ -248,7 +270,7 @@ def main(argv=None):
         torch.set_num_threads(args.threads)
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     for v in names:
-        if v not in VARIANTS:
+        if v.split("@")[0] not in VARIANTS:
             p.error(f"--variants: unknown variant {v!r}; known: {', '.join(VARIANTS)}")
 
     models = {v: build(v) for v in names}
@@ -263,7 +285,8 @@ def main(argv=None):
           f"({results[0]['events'] if results else 0} in all); train: batch of 4 x {args.n // 2} events")
     print(f"# in-run baseline: {KD} on the seq graph, median {kd_ms:.1f} ms (round-robin with seq); "
           "train /kd uses the same query timed right after that variant's training steps")
-    head = (f"{'variant':<12}{'params':>10}{'seq ms':>9}{'(min)':>8}{'/kd':>6}{'gtnn/x':>7}{'MB':>6}"
+    width = max([12] + [len(v) + 1 for v in names])
+    head = (f"{'variant':<{width}}{'params':>10}{'seq ms':>9}{'(min)':>8}{'/kd':>6}{'gtnn/x':>7}{'MB':>6}"
             f"{'batch ms':>10}{'ms/graph':>10}{'/seq':>6}{'MB':>7}{'train ms':>10}{'/kd':>6}{'MB':>7}")
     print(head)
     print("-" * len(head))
@@ -271,7 +294,7 @@ def main(argv=None):
     for r in results:
         med, best, mb = seq[r["name"]]
         speed = f"{gt / med:>7.1f}" if gt else f"{'':>7}"
-        print(f"{r['name']:<12}{r['params'] / 1e6:>9.2f}M{med * 1e3:>9.1f}{best * 1e3:>8.1f}{med * 1e3 / kd_ms:>6.1f}"
+        print(f"{r['name']:<{width}}{r['params'] / 1e6:>9.2f}M{med * 1e3:>9.1f}{best * 1e3:>8.1f}{med * 1e3 / kd_ms:>6.1f}"
               f"{speed}{mb:>6.0f}{r['bat'] * 1e3:>10.0f}{r['per_graph'] * 1e3:>10.1f}{r['bat'] / r['one_by_one']:>6.2f}"
               f"{r['bat_mb']:>7.0f}"
               f"{r['train'] * 1e3:>10.0f}{r['train'] / r['kd']:>6.1f}{r['train_mb']:>7.0f}")

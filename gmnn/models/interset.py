@@ -18,7 +18,7 @@ num_source)`` and is driven by :func:`mix_through_edges`; any other one is calle
 
 from __future__ import annotations
 
-from typing import Callable, Tuple
+from typing import Callable, Optional, Tuple
 
 import torch
 from torch import nn
@@ -63,9 +63,10 @@ def edge_terms(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -
 
 
 def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tensor], nbrs: Neighbourhood, k: int,
-                      chunk_edges: int = 16384) -> torch.Tensor:
+                      chunk_edges: int = 16384, with_sum: bool = True) -> torch.Tensor:
     """u + inter-set(u) for a self map ``nbrs`` whose intra-set terms over its first ``k``
-    neighbours ``terms_of(rows)`` returns ([n_rows, k, C], summing to u over the slots).
+    neighbours ``terms_of(rows)`` returns ([n_rows, k, C], summing to u over the slots);
+    ``with_sum=False``: the inter-set part alone.
 
     With gradients (or in training mode) one pass; in eval mode without gradients, row
     chunks of about ``chunk_edges`` edges, so only the per-edge scores and values
@@ -79,26 +80,30 @@ def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tens
     rows = [slice(0, n)] if whole else row_chunks(n, k, chunk_edges)
     if len(rows) == 1:
         terms = terms_of(rows[0])
-        u = terms.sum(1)
+        u = terms.sum(1) if with_sum else 0
         scores, vals = op.edge_features(terms, offsets)
     else:
         u = scores = vals = None
         for r in rows:
             terms = terms_of(r)
             s, v = op.edge_features(terms, offsets[r])
-            if u is None:
-                u = terms.new_empty(n, terms.shape[2])
+            if scores is None:
+                u = terms.new_empty(n, terms.shape[2]) if with_sum else 0
                 scores, vals = s.new_empty(n, k, s.shape[2]), v.new_empty(n, k, v.shape[2])
-            u[r] = terms.sum(1)
+            if with_sum:
+                u[r] = terms.sum(1)
             scores[r], vals[r] = s, v
     return u + op.combine(scores, vals, nbrs.inverse(k), nbrs.num_source)
 
 
 def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor,
                        nbrs: Neighbourhood, chunk_edges: int = 16384, aggregate=None,
-                       impl: str = "auto") -> torch.Tensor:
+                       impl: str = "auto", inter_k: Optional[int] = None) -> torch.Tensor:
     """:func:`mix_through_edges` for terms of the form m_is = W[h, i, s] * values[idx[i, s]]
     (CCM's: head h's channels scaled by its weight), the same numbers.
+
+    ``inter_k``: only the terms of the first ``inter_k`` slots go through the inter-set
+    (the inverse map of that prefix); u still sums all k. None: all k (PointMixer's).
 
     The inter-set's per-edge maps are linear in m, so A m_is = sum_h W_his (A_h values_j,h):
     per node a projection [Ns, H, H] once, per edge a gather and an H x H contraction
@@ -113,33 +118,43 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     """
     if impl not in EDGE_IMPLS:
         raise ValueError(f"impl: expected one of {EDGE_IMPLS}, got {impl!r}")
-    k = idx.shape[1]
+    k_all = idx.shape[1]
+    k = k_all if inter_k is None else int(inter_k)
+    if not 1 <= k <= k_all:
+        raise ValueError(f"inter_k: expected 1 ... {k_all} (the map's neighbours), got {inter_k!r}")
     h = weights.shape[0]
     C = values.shape[1]
-    inv = nbrs.inverse(k)
     if impl == "auto":
         impl = "kernel" if aggregate is not None and edge_mix.supported(values, weights) and edge_mix.pays(h) \
             else "torch"
+    if impl == "torch" and (h * h >= C or aggregate is None):
+        # the [n, k, C] terms themselves; their sum is u when they cover every slot
+        if k == k_all:
+            return mix_through_edges(op, lambda r: edge_terms(values, idx[r], weights[:, r]), nbrs, k, chunk_edges)
+        if aggregate is None:
+            raise ValueError("inter_k: a prefix of the map needs aggregate (u sums every slot)")
+        return aggregate(values, idx, weights) + mix_through_edges(
+            op, lambda r: edge_terms(values, idx[r, :k], weights[:, r, :k]), nbrs, k, chunk_edges, with_sum=False)
+    u = aggregate(values, idx, weights)
+    if k < k_all:
+        idx, weights = idx[:, :k].contiguous(), weights[:, :, :k].contiguous()
+    n = idx.shape[0]
+    # the maps are linear in the terms: per node a projection [Ns, H, 2H'] of the values
+    proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, C // h),
+                        torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, C // h))
+    inv = nbrs.inverse(k)
     if impl == "kernel":
         # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
-        proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, C // h),
-                            torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, C // h))
-        n = idx.shape[0]
         pos = op.position_scores(-nbrs.rel[:, :k]).reshape(n * k, h)
         r = edge_mix.edge_softmax_sum(weights.reshape(h, n * k), proj, pos, op.score_term.bias, op.value.bias,
                                       inv.target, k)
-        return aggregate(values, idx, weights) + op.spread(r)
-    if h * h >= C or aggregate is None:
-        return mix_through_edges(op, lambda r: edge_terms(values, idx[r], weights[:, r]), nbrs, k, chunk_edges)
-    n = idx.shape[0]
-    gv = values.view(-1, h, C // h)
-    proj = torch.einsum("nhc,ohc->nho", gv, torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, C // h))
+        return u + op.spread(r)
     g = proj.index_select(0, idx.reshape(-1)).view(n, k, h, -1)                     # [n, k, H, 2H']
     lin = torch.matmul(weights.permute(1, 2, 0).unsqueeze(-2), g).squeeze(-2)       # [n, k, 2H']
     s_term, v = lin.split(op.heads, dim=-1)
     scores = torch.relu(op.position_scores(-nbrs.rel[:, :k]) + s_term + op.score_term.bias)
     vals = torch.relu(v + op.value.bias)
-    return aggregate(values, idx, weights) + op.combine(scores, vals, nbrs.inverse(k), nbrs.num_source)
+    return u + op.combine(scores, vals, inv, nbrs.num_source)
 
 
 @INTER_SETS.register("edges")

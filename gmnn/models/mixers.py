@@ -283,6 +283,7 @@ class CCMMixer(nn.Module):
     * ``edges`` (default): PointMixer's inter-set mixing through the inverse map of the
       intra-set's own map (all k_max slots, i.e. the union of the levels): the per-edge
       terms W_ij g3(x_j) whose sum is u_i go back to j, normalised over j's inverse set;
+      ``inter_k`` (default null: all k_max) sends only the first inter_k slots' terms;
     * ``summary``: g4(u_i) over the inverse map of the first ``inter_k`` neighbours
       (default the smallest level), the pairs' prior the log of the summed weights of
       the levels holding their slot (0 when inter_k is the smallest level);
@@ -312,9 +313,12 @@ class CCMMixer(nn.Module):
             return
         cls = INTER_SETS.get(self.inter_name)
         if getattr(cls, "needs_edges", False):
+            # null: the intra-set's own k_max neighbours (PointMixer's); a smaller k: only the
+            # terms of that prefix of the map go through the inter-set (its inverse map)
             if inter_k is not None:
-                raise ValueError(f"inter_k: applies to inter: summary; inter: {self.inter_name} mixes over the "
-                                 f"intra-set's own {lv.k_max} neighbours (set inter_k: null)")
+                self.inter_k = check_channels("inter_k", inter_k)
+                if self.inter_k > lv.k_max:
+                    raise ValueError(f"inter_k: {self.inter_k} exceeds the largest level {lv.k_max}")
             self.inter = cls(channels, self.intra.heads, norm=norm)
             return
         self.inter_k = min(lv.levels) if inter_k is None else check_channels("inter_k", inter_k)
@@ -342,7 +346,7 @@ class CCMMixer(nn.Module):
             # the reference keeps the tensor path of the inter-set too (the oracle of the kernel)
             return mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(k), w, nbrs, self.chunk_edges,
                                       lambda v, i, a: aggregate(v, i, a, self.intra.aggregation),
-                                      impl="torch" if reference else self.edge_impl)
+                                      impl="torch" if reference else self.edge_impl, inter_k=self.inter_k)
         u = self.intra(x, x, nbrs)
         if reference:  # the reference queries its own inter-set map too
             nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, self.inter_k, backend=nbrs.backend)

@@ -121,8 +121,8 @@ def test_registered_names_and_bad_arguments():
     assert {"ccm", "ccm_reference", "pointmixer"} <= set(MIXERS.names())
     with pytest.raises(ValueError, match="inter_k"):
         CCMMixer(16, [16, 32], inter="summary", inter_k=48)
-    with pytest.raises(ValueError, match="inter_k: applies to inter: summary"):
-        CCMMixer(16, [16, 32], inter_k=16)
+    with pytest.raises(ValueError, match="inter_k: 48 exceeds the largest level 32"):
+        CCMMixer(16, [16, 32], inter_k=48)   # inter: edges
     with pytest.raises(KeyError, match="unknown inter_set 'nope'"):
         CCMMixer(16, [16], inter="nope")
     with pytest.raises(ValueError, match="share_planes"):

@@ -107,3 +107,23 @@ def test_backward_runs_the_kernel_on_cpu_unless_told_otherwise(monkeypatch):
         monkeypatch.setattr(gs_mod.GatherSum, "backward_impl", impl)
         gs_mod.gather_sum(values.clone().requires_grad_(True), idx, w).sum().backward()
         assert len(calls) == expected
+
+
+def test_gmnn_training_gradients_unchanged_by_the_backward_kernel(monkeypatch):
+    from gmnn.models import GMNN
+
+    from models_testutil import TINY, batch_of
+
+    torch.manual_seed(0)
+    model = GMNN(num_classes=3, **TINY).double()
+    b = batch_of(60, 20, seed=9, dtype=torch.float64)
+    grads = {}
+    for impl in ("torch", "auto"):
+        monkeypatch.setattr(gs_mod.GatherSum, "backward_impl", impl)
+        model.zero_grad()
+        torch.manual_seed(1)
+        model(b).logsumexp(1).sum().backward()
+        grads[impl] = [p.grad.clone() for p in model.parameters() if p.grad is not None]
+    assert len(grads["auto"]) == len(grads["torch"]) > 0
+    for a, c in zip(grads["auto"], grads["torch"]):
+        torch.testing.assert_close(a, c, rtol=1e-9, atol=1e-10)

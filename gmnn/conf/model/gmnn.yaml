@@ -14,4 +14,6 @@ mixer_args:
   score: ccm                   # a SCORING name
   inter: edges                 # inter-set: PointMixer's, the intra-set's per-edge terms through the
                                # inverse map (summary: g4(u) over the inter_k map; none)
-  inter_k: null                # inter: summary only (null: the smallest level)
+  inter_k: null                # edges: the slots whose terms the inter-set takes (null: all, the
+                               # paper's reading; 16: the CPU configuration); summary: its map
+                               # (null: the smallest level)
