@@ -100,9 +100,7 @@ def graph(n: int, seed: int) -> Data:
 def build(name):
     """A variant by name; ``gmnn@inter_k=16`` (``@key=value``, several joined by ``@``): with
     those ``mixer_args`` over the variant's own (integers, floats or strings)."""
-    base, *pairs = name.split("@")
-    if base not in VARIANTS:
-        raise SystemExit(f"--variants: unknown variant {base!r} (known: {', '.join(VARIANTS)})")
+    base, *pairs = name.split("@")   # main() has checked that base is a variant
     extra = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")

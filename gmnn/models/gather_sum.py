@@ -9,8 +9,8 @@ as sparse-CSR x dense products (no gather); its backward
 * grad_values = the transposed products (each pair sends w * grad_out to its source);
 * grad_w[h, i, s] = <grad_out[i, h], values[idx[i, s], h]>
 
-runs on CPU as one pass over the pairs (:mod:`gmnn.ops.gather_sum_grad`, 4-9x faster
-than the tensor version here), elsewhere as :func:`chunked_backward`, which recomputes
+runs on CPU as one pass over the pairs (:mod:`gmnn.ops.gather_sum_grad`, 3-8x faster
+than the tensor version here, docs/benchmarks.md), elsewhere as :func:`chunked_backward`, which recomputes
 the gather in row chunks of bounded size. It saves only values, idx and w. Results equal :func:`weighted_gather`
 up to float summation order (tests: tests/models/test_gather_sum.py).
 """

@@ -17,16 +17,14 @@ over ``torch.get_num_threads()`` Python threads (as :mod:`gmnn.ops.knn_grid`).
 from __future__ import annotations
 
 import numba
-import numpy as np
 import torch
 
-from gmnn.ops.knn_grid import _executor
+# the other CCM kernels' row split (one range below score_fold.PARALLEL_PAIRS pairs) and thread pool
+from gmnn.ops.edge_mix import _run
+from gmnn.ops.score_fold import _row_ranges
 
 # reassoc/contract let LLVM vectorise the channel loops
 _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
-
-# Below this many pairs one thread runs the whole call (thread hand-off costs ~50 us).
-PARALLEL_PAIRS = 1 << 14
 
 
 @numba.jit(**_NB)
@@ -49,13 +47,6 @@ def _backward_rows(v, idx, w, g, r0, r1, need_w, need_v, gw, gv):
                     a = w[h, i, s]
                     for q in range(c):
                         gv[j, o + q] += a * g[i, o + q]
-
-
-def _row_ranges(n: int, k: int, workers: int):
-    if workers <= 1 or n * k < PARALLEL_PAIRS:
-        return [(0, n)]
-    b = np.linspace(0, n, workers + 1).astype(np.int64)
-    return [(int(x), int(y)) for x, y in zip(b[:-1], b[1:]) if y > x]
 
 
 def supported(*tensors: torch.Tensor) -> bool:
@@ -84,18 +75,10 @@ def gather_sum_backward(values: torch.Tensor, idx: torch.Tensor, weights: torch.
     gv = torch.zeros(len(ranges) if need_values else 1, ns if need_values else 1, C, dtype=v.dtype)
     args = [t.numpy() for t in (v, ix, w, g)]
     gwn, gvn = gw.numpy(), gv.numpy()
-
-    def call(slot, r0, r1):
-        _backward_rows(*args, r0, r1, need_weights, need_values, gwn, gvn[slot if need_values else 0])
-
-    if len(ranges) == 1:
-        call(0, *ranges[0])
-    else:
-        jobs = [_executor(len(ranges)).submit(call, s, a, b) for s, (a, b) in enumerate(ranges)]
-        for job in jobs:
-            job.result()
+    slot = {rg: i if need_values else 0 for i, rg in enumerate(ranges)}   # each worker's grad_v buffer
+    _run(_backward_rows, ranges, lambda a, b: (*args, a, b, need_weights, need_values, gwn, gvn[slot[(a, b)]]))
     grad_v = (gv[0] if len(ranges) == 1 else gv.sum(0)) if need_values else None
     return grad_v, (gw if need_weights else None)
 
 
-__all__ = ["gather_sum_backward", "supported", "PARALLEL_PAIRS"]
+__all__ = ["gather_sum_backward", "supported"]

@@ -72,9 +72,9 @@ def test_kernel_backward_equals_the_chunked_one(monkeypatch, threads, need):
     """Rows split over several threads (each with its own grad_values buffer) and only one of
     the two gradients asked for give the tensor version's numbers; a transition-like map
     (queries != sources, many sources never gathered) included."""
-    from gmnn.ops import gather_sum_grad
+    from gmnn.ops import gather_sum_grad, score_fold
 
-    monkeypatch.setattr(gather_sum_grad, "PARALLEL_PAIRS", 1)
+    monkeypatch.setattr(score_fold, "PARALLEL_PAIRS", 1)   # the row split gather_sum_grad shares
     monkeypatch.setattr(torch, "get_num_threads", lambda: threads)
     values, idx, w = _case(n=90, ns=400, k=16, c=32, heads=4, dtype=torch.float64)
     g = torch.randn(idx.shape[0], values.shape[1], generator=torch.Generator().manual_seed(3), dtype=torch.float64)

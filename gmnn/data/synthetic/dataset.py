@@ -122,7 +122,8 @@ DEFAULT_DATASET = SyntheticDatasetSpec()
 def plan_sequences(spec: SyntheticDatasetSpec) -> List[Dict[str, Any]]:
     """Every sequence of the dataset: part, folder name, seed, conditions (deterministic in spec.seed)."""
     combos = list(itertools.product(spec.speeds, spec.motions, spec.lightings, spec.heights_cm))
-    calibration = {"calibration": spec.calibration()} if spec.calibration() else {}
+    knobs = spec.calibration()
+    calibration = {"calibration": knobs} if knobs else {}
     jobs = []
     for part_id, (part, n, n_range) in enumerate((("ESD-1", spec.n_train, spec.n_objects_train),
                                                   ("ESD-2", spec.n_test, spec.n_objects_test))):
