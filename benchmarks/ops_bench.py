@@ -188,8 +188,10 @@ def bench_inverse(table: Table, pos: torch.Tensor, repeat: int, scipy_ms: Option
 
 def bench_gather_sum(table: Table, pos: torch.Tensor, repeat: int, scipy_ms: Optional[float]):
     """The backward of CCM's weighted gather-sum (gmnn.models.gather_sum) at two resolutions'
-    widths: the chunked tensor version against the one-pass kernel (gmnn.ops.gather_sum_grad)."""
-    from gmnn.models.gather_sum import chunked_backward
+    widths: the chunked tensor version against the one-pass kernel (gmnn.ops.gather_sum_grad);
+    and its transpose (weighted_scatter, the transition up) against the tensor form."""
+    from gmnn.models.gather_sum import chunked_backward, weighted_scatter
+    from gmnn.ops import inverse_map
     from gmnn.ops.gather_sum_grad import gather_sum_backward
 
     gen = torch.Generator().manual_seed(2)
@@ -202,6 +204,23 @@ def bench_gather_sum(table: Table, pos: torch.Tensor, repeat: int, scipy_ms: Opt
         tag = f"N={n}, C={c}, H={h}"
         fns[f"backward, tensor (chunked), {tag}"] = lambda v=v, idx=idx, w=w, g=g: chunked_backward(v, idx, w, g)
         fns[f"backward, kernel, {tag}"] = lambda v=v, idx=idx, w=w, g=g: gather_sum_backward(v, idx, w, g)
+    # its transpose, the transition up 1 -> 0: N/4 coarse rows each sending to their 64 fine
+    # nodes, forward + backward (InverseMixing's tensor form against weighted_scatter)
+    n = pos.shape[0]
+    nq, c, h = n // 4, 32, 4
+    idx = knn(pos[:nq], pos, K)
+    inv = inverse_map(idx, n)
+    msg = torch.randn(nq, c, generator=gen).requires_grad_(True)
+    w = torch.rand(h, nq, K, generator=gen).softmax(-1).requires_grad_(True)
+    g = torch.randn(n, c, generator=gen)
+
+    def tensor_form():
+        rows = (w.permute(1, 2, 0).unsqueeze(-1) * msg.view(nq, 1, h, -1)).reshape(nq, K, c)
+        inv.scatter_sum(rows).backward(g)
+
+    tag = f"Nq={nq} -> N={n}, C={c}, H={h}"
+    fns[f"scatter fwd+bwd, tensor, {tag}"] = tensor_form
+    fns[f"scatter fwd+bwd, kernel, {tag}"] = lambda: weighted_scatter(msg, idx, w, n).backward(g)
     for what, timing in time_round_robin(fns, repeat).items():
         table.add("gsum", what, timing, baseline=scipy_ms)
 

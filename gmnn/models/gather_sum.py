@@ -138,9 +138,42 @@ def chunked_backward(values, idx, weights, grad_out, need_v: bool = True, need_w
     return (grad_v.view(ns, c_all) if need_v else None), grad_w
 
 
+class WeightedScatter(torch.autograd.Function):
+    """The transpose of :class:`GatherSum`: out[j, head h] = sum over pairs (i, s) with
+    idx[i, s] = j of w[h, i, s] * msg[i, head h] (each row owner sends its weighted message
+    to its neighbours: the transition up and the summary inter-set, through the inverse map).
+
+    The tensor form, (w * msg)[n, k, C] then a scatter, builds and saves per-pair rows;
+    here the forward is GatherSum's grad_values pass and the backward its forward and grad_w
+    passes (grad_msg = the weighted gather-sum of grad_out; grad_w[h, i, s] = <msg[i, h],
+    grad_out[idx[i, s], h]>), nothing per pair kept. CPU (:mod:`gmnn.ops.gather_sum_grad`).
+    """
+
+    @staticmethod
+    def forward(ctx, msg, idx, weights, num_target):
+        ctx.save_for_backward(msg, idx, weights)
+        return gather_sum_grad.weighted_scatter_forward(msg, idx, weights, num_target)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out):
+        msg, idx, weights = ctx.saved_tensors
+        need_m, _, need_w, _ = ctx.needs_input_grad
+        g = grad_out.contiguous()
+        grad_m = csr_weighted_sum(g, idx, weights) if need_m else None
+        grad_w = gather_sum_grad.gather_sum_backward(g, idx, weights, msg, need_values=False)[1] if need_w else None
+        return grad_m, None, grad_w, None
+
+
+def weighted_scatter(msg: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor, num_target: int) -> torch.Tensor:
+    """msg [n, C], idx [n, k] (entries < num_target), weights [H, n, k] -> [num_target, C];
+    see :class:`WeightedScatter` (CPU float32/float64)."""
+    return WeightedScatter.apply(msg, idx, weights, int(num_target))
+
+
 def gather_sum(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """values [Ns, C], idx [n, k], weights [H, n, k] (head-major) -> [n, C]; see :class:`GatherSum`."""
     return GatherSum.apply(values, idx, weights)
 
 
-__all__ = ["gather_sum", "GatherSum", "chunked_backward", "CHUNK_ELEMENTS", "weighted_gather", "csr_weighted_sum", "csr_heads", "csr_index"]
+__all__ = ["gather_sum", "GatherSum", "weighted_scatter", "WeightedScatter", "chunked_backward", "CHUNK_ELEMENTS", "weighted_gather", "csr_weighted_sum", "csr_heads", "csr_index"]

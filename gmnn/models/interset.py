@@ -125,7 +125,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     h = weights.shape[0]
     C = values.shape[1]
     if impl == "auto":
-        impl = "kernel" if aggregate is not None and edge_mix.supported(values, weights) and edge_mix.pays(h) \
+        impl = "kernel" if aggregate is not None and edge_mix.supported(values, weights) and edge_mix.pays(h, k) \
             else "torch"
     if impl == "torch" and (h * h >= C or aggregate is None):
         # the [n, k, C] terms themselves; their sum is u when they cover every slot

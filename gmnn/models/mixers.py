@@ -25,17 +25,19 @@ from typing import Optional, Sequence
 import torch
 from torch import nn
 
-from gmnn.models.gather_sum import csr_heads, csr_index, csr_weighted_sum, gather_sum, weighted_gather  # noqa: F401  (csr_weighted_sum, weighted_gather: re-exported)
+from gmnn.models.gather_sum import csr_heads, csr_index, csr_weighted_sum, gather_sum, weighted_gather, weighted_scatter  # noqa: F401  (csr_weighted_sum, weighted_gather: re-exported)
 from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights, fold_level_weights, masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.interset import INTER_SETS, inter_name, mix_weighted_edges
 from gmnn.models.registries import MIXERS, SCORING
-from gmnn.models.scoring import CCMScore, PairScore, hidden_width
-from gmnn.ops import edge_mix, score_fold
+from gmnn.models.scoring import PairScore, hidden_width
+from gmnn.ops import gather_sum_grad, score_fold
 
 IMPLS = ("fused", "reference", "single")
 AGGREGATIONS = ("auto", "gather", "csr", "recompute")
+# InverseMixing's sum: csr (no gradients), kernel (CPU, with them), scatter (the tensor form, any device)
+INVERSE_HOWS = ("auto", "csr", "kernel", "scatter")
 
 
 # -- weighted gather-sum (gmnn.models.gather_sum) ------------------------------------------
@@ -92,20 +94,15 @@ class IntraSet(nn.Module):
         self.value = nn.Linear(channels, channels)  # g3
         self.mask_padding = bool(mask_padding)
         self.chunk_edges = int(chunk_edges)
-        # how the ccm score and the level fold run: "auto" (the gmnn.ops.score_fold kernel where it
-        # applies: impl fused, score ccm, CPU, few heads, see gmnn.ops.edge_mix.pays) or "torch"
-        # (the tensor path); "kernel" forces it (tests); no config key
+        # how the ccm score and the level fold run (no config key): "auto" / "torch" the tensor
+        # path; "kernel" the gmnn.ops.score_fold kernel (impl fused, score ccm, CPU): the same
+        # numbers with nothing per edge saved for backward, but 0.5-0.97x the tensor path's speed
+        # at every width on the idle 2-core machine (docs/benchmarks.md), so auto leaves it out
         self.score_impl = "auto"
 
     @property
     def k_max(self) -> int:
         return self.levels.k_max
-
-    def _use_kernel(self, x: torch.Tensor) -> bool:
-        if self.score_impl == "kernel":
-            return True
-        return (self.score_impl == "auto" and self.impl == "fused" and isinstance(self.score, CCMScore)
-                and score_fold.supported(x) and edge_mix.pays(self.heads))
 
     def _weights(self, s: torch.Tensor, valid: Optional[torch.Tensor], out=None) -> torch.Tensor:
         if self.impl == "single":
@@ -132,7 +129,7 @@ class IntraSet(nn.Module):
         k = self.k_max
         prep = self.score.prepare(x_src, x_dst, nbrs)
         valid = nbrs.valid_or_none(k) if self.mask_padding else None
-        if self._use_kernel(x_src):
+        if self.score_impl == "kernel":
             pair = self.score.pair
             return score_fold.score_fold(prep[0], prep[1], pair.out.weight, pair.out.bias, nbrs.level(k),
                                          self.levels.unique_levels, self.levels.folded(), valid)
@@ -188,8 +185,13 @@ class InverseMixing(nn.Module):
     sum over (i, slot) in M^-1_j of softmax_{group j}(t_{i, slot}) * msg_i, with
     t_{i, slot} = W ReLU(q(x_i) + D (e_i - e_j)) (:class:`PairScore`) plus an
     optional per-slot log-prior. Receivers in no set get zeros. Padded slots
-    go to a sink group (see :meth:`Neighbourhood.inverse`).
+    go to a sink group (see :meth:`Neighbourhood.inverse`). ``how`` (``auto``: the first
+    that applies): ``csr`` sparse products without gradients, ``kernel`` the CPU
+    :func:`~gmnn.models.gather_sum.weighted_scatter` with them, ``scatter`` the tensor form
+    ([Nq, k, C] rows, then their sum; any device). All three give the same numbers.
     """
+
+    scatter_impl = "auto"   # "torch": auto takes the tensor form with gradients (benchmarks; no config key)
 
     def __init__(self, channels: int, heads: int, hidden: Optional[int] = None, pos_scale: float = 10.0,
                  slot_prior: Optional[torch.Tensor] = None):
@@ -217,10 +219,16 @@ class InverseMixing(nn.Module):
         inv = nbrs.inverse(k)
         sorted_map = all(hasattr(inv, a) for a in ("perm", "ptr", "sorted_target"))
         if how == "auto":
-            how = "csr" if sorted_map and _no_grad_needed(t, messages) else "scatter"
+            how = "csr" if sorted_map and _no_grad_needed(t, messages) else \
+                "kernel" if self.scatter_impl == "auto" and gather_sum_grad.supported(t, messages) else "scatter"
+        if how not in INVERSE_HOWS:
+            raise ValueError(f"how: expected one of {INVERSE_HOWS}, got {how!r}")
         if how == "csr":
             return self._csr(t.reshape(t.shape[0], -1), messages, nbrs, inv, k)[: nbrs.num_source]
         a = inv.softmax(t.permute(1, 2, 0))                                     # [Nq, k, H]
+        if how == "kernel":   # the same sum without the [Nq, k, C] rows (gmnn.models.gather_sum)
+            w = a.permute(2, 0, 1).contiguous()
+            return weighted_scatter(messages.contiguous(), inv.target.view(nq, k), w, inv.num_source)[: nbrs.num_source]
         vals = (a.unsqueeze(-1) * messages.view(nq, 1, self.heads, -1)).reshape(nq, k, -1)
         return inv.scatter_sum(vals)[: nbrs.num_source]
 

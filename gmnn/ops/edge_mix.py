@@ -38,17 +38,14 @@ _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract
 
 # Below this many pairs one thread runs the whole call (thread hand-off costs ~50 us).
 PARALLEL_PAIRS = 1 << 14
-# Most heads for which the kernels beat the tensor code (CPU time, one thread, one CCM block;
-# benchmarks/edge_mix_bench.py): the scalar head loops cost H * H per pair, the tensor code's
-# GEMMs grow better with H. Without gradients: H <= 8 (resolutions 0-1, 1.4-1.9x); with
-# gradients only H <= 4 (resolution 0, 1.1-1.5x), elsewhere the backward lost (0.75-0.9x).
-MAX_HEADS = {False: 8, True: 4}
-
-
-def pays(heads: int) -> bool:
-    """Whether the kernels (this module's and gmnn.ops.score_fold's) are the faster path for
-    ``heads`` heads in the current grad mode."""
-    return heads <= MAX_HEADS[torch.is_grad_enabled()]
+def pays(heads: int, k: int = 64) -> bool:
+    """Whether :func:`edge_softmax_sum` is the faster path for ``heads`` heads and ``k``
+    inter-set slots per row, with or without gradients: H <= 8 (resolutions 0-1), or H <= 16
+    (resolution 2) when the inter-set takes all 64 slots. Measured one CCM block per
+    resolution on the idle 2-core machine, 1 and 2 threads (docs/benchmarks.md): 1.2-2.4x at
+    H <= 8, 1.1-1.6x at H = 16 over 64 slots, 0.6-1.0x at H = 16 over 16 slots and above; the
+    kernel's head loops cost H x 2H per pair where the tensor code's GEMMs grow better with H."""
+    return heads <= 8 or (heads <= 16 and k >= 64)
 
 
 @numba.jit(**_NB)
@@ -216,4 +213,4 @@ def edge_softmax_sum(W: torch.Tensor, P: torch.Tensor, pos: torch.Tensor, bs: to
     return EdgeSoftmaxSum.apply(W, P.to(dt), pos.to(dt), bs.to(dt), bv.to(dt), recv.contiguous().long(), int(k))
 
 
-__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "pays", "PARALLEL_PAIRS", "MAX_HEADS"]
+__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "pays", "PARALLEL_PAIRS"]

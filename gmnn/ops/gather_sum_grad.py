@@ -12,6 +12,10 @@ its neighbour's row once and both results are formed from it; nothing per pair i
 stored. Threads take whole rows; each adds into its own grad_v buffer (summed at the
 end), so no two threads write the same memory. Kernels release the GIL; work is split
 over ``torch.get_num_threads()`` Python threads (as :mod:`gmnn.ops.knn_grid`).
+
+grad_v alone is also the forward of the transposed operation, each pair sending its
+weighted row to its target (:func:`weighted_scatter_forward`: GMNN's transition up and the summary
+inter-set, :class:`gmnn.models.gather_sum.WeightedScatter`).
 """
 
 from __future__ import annotations
@@ -56,14 +60,16 @@ def supported(*tensors: torch.Tensor) -> bool:
 
 
 def gather_sum_backward(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor, grad_out: torch.Tensor,
-                        need_values: bool = True, need_weights: bool = True):
+                        need_values: bool = True, need_weights: bool = True, num_source=None):
     """(grad_values [Ns, C] or None, grad_weights [H, n, k] or None) of the module docstring.
 
     values [Ns, C], idx [n, k] (every entry < Ns), weights [H, n, k], grad_out [n, C].
+    ``num_source``: Ns when values does not give it (grad_values alone).
     """
     n, k = idx.shape
     H = weights.shape[0]
-    ns, C = values.shape
+    C = values.shape[1]
+    ns = values.shape[0] if num_source is None else int(num_source)
     if weights.shape != (H, n, k) or grad_out.shape != (n, C) or C % H:
         raise ValueError(f"gather_sum_backward: shapes values {tuple(values.shape)}, idx {tuple(idx.shape)}, "
                          f"weights {tuple(weights.shape)}, grad_out {tuple(grad_out.shape)} do not fit "
@@ -81,4 +87,25 @@ def gather_sum_backward(values: torch.Tensor, idx: torch.Tensor, weights: torch.
     return grad_v, (gw if need_weights else None)
 
 
-__all__ = ["gather_sum_backward", "supported"]
+def weighted_scatter_forward(msg: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor,
+                             num_target: int) -> torch.Tensor:
+    """out [num_target, C]: out[j, h] = sum over pairs (i, s) with idx[i, s] = j of
+    weights[h, i, s] * msg[i, h] (the grad_values pass with msg as the incoming gradient).
+
+    msg [n, C], idx [n, k] (entries in 0 ... num_target - 1), weights [H, n, k].
+    """
+    n, k = idx.shape
+    if msg.shape[0] != n:
+        raise ValueError(f"weighted_scatter: msg {tuple(msg.shape)} needs one row per row of idx {tuple(idx.shape)}")
+    if not supported(msg, weights):
+        raise ValueError("weighted_scatter: expects CPU float32/float64 tensors of one dtype")
+    if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= num_target):   # the kernel does not check
+        raise ValueError(f"weighted_scatter: idx holds {int(idx.min())} ... {int(idx.max())}, "
+                         f"expected targets 0 ... {num_target - 1}")
+    # values only give the kernel its width when no grad_w is asked for: msg serves
+    grad_v, _ = gather_sum_backward(msg, idx, weights, msg, need_values=True, need_weights=False,
+                                    num_source=num_target)
+    return grad_v
+
+
+__all__ = ["gather_sum_backward", "weighted_scatter_forward", "supported"]

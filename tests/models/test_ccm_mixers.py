@@ -100,6 +100,52 @@ def test_inverse_mixing_csr_and_scatter_agree():
     torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
 
 
+def test_inverse_mixing_kernel_equals_scatter_with_gradients():
+    """With gradients the CPU path (weighted_scatter, no [Nq, k, C] rows) gives the tensor
+    form's output and gradients (messages, owners, every parameter), padded slots included."""
+    torch.manual_seed(0)
+    mix = InverseMixing(16, 2).double()
+    x0, nbrs = _setup([120, 3], 16)
+    msg0 = torch.randn_like(x0)
+    res = {}
+    for how in ("kernel", "scatter"):
+        mix.zero_grad()
+        x, msg = x0.clone().requires_grad_(True), msg0.clone().requires_grad_(True)
+        out = mix(x, msg, nbrs, 16, how=how)
+        (out * torch.arange(out.numel(), dtype=out.dtype).view_as(out).sin()).sum().backward()
+        res[how] = [out.detach(), x.grad, msg.grad] + [p.grad.clone() for p in mix.parameters()]
+    assert len(res["kernel"]) == len(res["scatter"]) > 3
+    for a, b in zip(res["kernel"], res["scatter"]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="how: expected one of"):
+        mix(x0, msg0, nbrs, 16, how="dense")
+
+
+def test_gmnn_training_gradients_unchanged_by_the_scatter_kernel(monkeypatch):
+    """A whole TINY GMNN step (transitions up and the summary inter-set through InverseMixing):
+    the kernel and the tensor form agree to float64 rounding."""
+    import gmnn.models.mixers as mixers_mod
+    from gmnn.models import GMNN
+
+    from models_testutil import TINY
+
+    calls, real = [], mixers_mod.weighted_scatter
+    monkeypatch.setattr(mixers_mod, "weighted_scatter", lambda *a: calls.append(1) or real(*a))
+    grads = {}
+    for how, impl in (("kernel", "auto"), ("scatter", "torch")):
+        monkeypatch.setattr(InverseMixing, "scatter_impl", impl)
+        torch.manual_seed(0)
+        model = GMNN(num_classes=3, **TINY).double()
+        b = batch_of(60, 20, seed=9, dtype=torch.float64)
+        calls.clear()
+        model(b).logsumexp(1).sum().backward()
+        assert (len(calls) > 0) == (how == "kernel")    # the transitions up took the kernel, or not
+        grads[how] = [p.grad.clone() for p in model.parameters() if p.grad is not None]
+    assert len(grads["kernel"]) == len(grads["scatter"]) > 0
+    for a, c in zip(grads["kernel"], grads["scatter"]):
+        torch.testing.assert_close(a, c, rtol=1e-9, atol=1e-10)
+
+
 def test_inter_set_reaches_nodes_through_the_sets_that_hold_them():
     # with inter-set mixing a node's output depends on a node that holds it in its set
     # even when that node is not among its own neighbours

@@ -127,3 +127,42 @@ def test_gmnn_training_gradients_unchanged_by_the_backward_kernel(monkeypatch):
     assert len(grads["auto"]) == len(grads["torch"]) > 0
     for a, c in zip(grads["auto"], grads["torch"]):
         torch.testing.assert_close(a, c, rtol=1e-9, atol=1e-10)
+
+
+def _tensor_scatter(msg, idx, w, num_target):
+    """The transposed sum in tensor form: every pair's weighted row added into its target."""
+    n, k = idx.shape
+    h = w.shape[0]
+    rows = (w.permute(1, 2, 0).unsqueeze(-1) * msg.view(n, 1, h, -1)).reshape(n * k, -1)
+    return msg.new_zeros(num_target, msg.shape[1]).index_add(0, idx.reshape(-1), rows)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_weighted_scatter_equals_the_tensor_form_with_gradients(monkeypatch, threads):
+    """The transposed gather-sum (transition up, summary inter-set): forward, grad_msg and
+    grad_w equal the [n, k, C] rows' index_add, with repeated targets, targets no pair picks
+    and rows split over threads."""
+    from gmnn.ops import score_fold
+
+    monkeypatch.setattr(score_fold, "PARALLEL_PAIRS", 1)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: threads)
+    g = torch.Generator().manual_seed(4)
+    n, k, c, heads, targets = 70, 12, 16, 4, 200
+    idx = torch.randint(0, 150, (n, k), generator=g)          # targets 150..199: in no pair
+    idx[:, 1] = idx[:, 0]                                      # repeated within rows
+    msg = torch.randn(n, c, generator=g, dtype=torch.float64)
+    w = torch.rand(heads, n, k, generator=g, dtype=torch.float64)
+    upstream = torch.randn(targets, c, generator=g, dtype=torch.float64)
+    res = []
+    for f in (gs_mod.weighted_scatter, _tensor_scatter):
+        m, ww = msg.clone().requires_grad_(True), w.clone().requires_grad_(True)
+        out = f(m, idx, ww, targets)
+        out.backward(upstream)
+        res.append((out.detach(), m.grad, ww.grad))
+    for a, b in zip(*res):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-12)
+    assert bool((res[0][0][150:] == 0).all()) and bool((res[0][0][idx.unique()].abs().sum(1) > 0).all())
+    m, ww = msg[:4, :4].clone().requires_grad_(True), w[:2, :4, :3].clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda a, b: gs_mod.weighted_scatter(a, idx[:4, :3] % 6, b, 6), (m, ww))
+    with pytest.raises(ValueError, match="expected targets 0 ... 5"):
+        gs_mod.weighted_scatter(msg, idx, w, 6)
