@@ -129,12 +129,14 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
             else "torch"
     if impl == "torch" and (h * h >= C or aggregate is None):
         # the [n, k, C] terms themselves; their sum is u when they cover every slot
+        def terms_of(r):
+            return edge_terms(values, idx[r, :k], weights[:, r, :k])
+
         if k == k_all:
-            return mix_through_edges(op, lambda r: edge_terms(values, idx[r], weights[:, r]), nbrs, k, chunk_edges)
+            return mix_through_edges(op, terms_of, nbrs, k, chunk_edges)
         if aggregate is None:
             raise ValueError("inter_k: a prefix of the map needs aggregate (u sums every slot)")
-        return aggregate(values, idx, weights) + mix_through_edges(
-            op, lambda r: edge_terms(values, idx[r, :k], weights[:, r, :k]), nbrs, k, chunk_edges, with_sum=False)
+        return aggregate(values, idx, weights) + mix_through_edges(op, terms_of, nbrs, k, chunk_edges, with_sum=False)
     u = aggregate(values, idx, weights)
     if k < k_all:
         idx, weights = idx[:, :k].contiguous(), weights[:, :, :k].contiguous()
