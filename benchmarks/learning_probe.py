@@ -10,8 +10,9 @@ the loss are exactly those of ``python train.py ...``. The optimiser is AdamW wi
 20-step linear warm-up and then a constant lr (``--lr``, ``--weight-decay``), so runs of
 different lengths are comparable step by step. Every ``--every`` steps it prints the mean
 training loss since the last line and, in eval mode: overall accuracy (OA), mIoU over the
-classes present, and object-vs-background accuracy, on the training windows (augmented,
-as served) and on the validation windows. Used for the choice of the default task in
+classes present, object-vs-background accuracy and object identity accuracy (of the
+object events predicted as an object, the share given their own class), on the training
+windows (augmented, as served) and on the validation windows. Used for the choice of the default task in
 docs/training.md. Run one probe at a time: two torch processes on two cores are several
 times slower each.
 """
@@ -29,8 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def scores(model, loader, num_classes: int, max_batches=None):
-    """(OA, mIoU over present classes, object-vs-background accuracy) of ``model`` on
-    ``loader``, from the project's own metrics (gmnn.metrics)."""
+    """(OA, mIoU over present classes, object-vs-background accuracy, object identity
+    accuracy, per-class IoU) of ``model`` on ``loader``, from the project's own metrics
+    (gmnn.metrics). Identity accuracy: of the object events predicted as some object, the
+    share given their own class; it separates naming an object from finding it (chance
+    is about 1 / the number of object classes present)."""
     from gmnn.metrics import SegmentationMetrics
 
     was_training = model.training
@@ -44,7 +48,9 @@ def scores(model, loader, num_classes: int, max_batches=None):
     model.train(was_training)
     r = m.compute()
     binary = r["tp"] + r["fp"] + r["tn"] + r["fn"]
-    return float(r["oa"]), float(r["miou"]), (r["tp"] + r["tn"]) / max(binary, 1)
+    objects = r["confmat"][1:, 1:].double()  # rows: truth, columns: prediction, background (0) left out
+    identity = float(objects.trace() / objects.sum()) if objects.sum() else float("nan")  # nan: no object predicted
+    return float(r["oa"]), float(r["miou"]), (r["tp"] + r["tn"]) / max(binary, 1), identity, r["iou"]
 
 
 def main(argv=None) -> None:
@@ -58,6 +64,8 @@ def main(argv=None) -> None:
                     help="score at most this many batches of each split (default: all; large datasets)")
     ap.add_argument("--init-from", default=None,
                     help="warm start: a checkpoint (or 'pretrained') whose tensors of matching name and shape are loaded")
+    ap.add_argument("--per-class", action="store_true",
+                    help="after the last step, print each class's IoU on the train and val windows")
     ap.add_argument("--tensor-backward", action="store_true",
                     help="the gather-sum backward on its chunked tensor path (main before gmnn.ops.gather_sum_grad): "
                          "checks that the kernel leaves learning unchanged")
@@ -90,7 +98,8 @@ def main(argv=None) -> None:
     train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()
     print(f"{cfg.model._target_} on {len(dm.dataset('train'))} train / {len(dm.dataset('val'))} val windows, "
           f"{num_classes} classes, lr {args.lr:g}; overrides: {' '.join(args.overrides) or '-'}")
-    print(f"{'step':>5} {'s':>6} {'loss':>6} | {'train OA':>8} {'mIoU':>6} {'obj/bg':>6} | {'val OA':>6} {'mIoU':>6} {'obj/bg':>6}")
+    print(f"{'step':>5} {'s':>6} {'loss':>6} | {'train OA':>8} {'mIoU':>6} {'obj/bg':>6} {'ident':>6} | "
+          f"{'val OA':>6} {'mIoU':>6} {'obj/bg':>6} {'ident':>6}")
     step, t0, losses = 0, time.perf_counter(), []
     model.train()
     while step < args.steps:
@@ -107,9 +116,14 @@ def main(argv=None) -> None:
                 va = scores(model, val_loader, num_classes, args.eval_batches)
                 recent = losses[-args.every:]
                 print(f"{step:5d} {time.perf_counter() - t0:6.0f} {sum(recent) / len(recent):6.3f} | "
-                      f"{tr[0]:8.3f} {tr[1]:6.3f} {tr[2]:6.3f} | {va[0]:6.3f} {va[1]:6.3f} {va[2]:6.3f}", flush=True)
+                      f"{tr[0]:8.3f} {tr[1]:6.3f} {tr[2]:6.3f} {tr[3]:6.3f} | "
+                      f"{va[0]:6.3f} {va[1]:6.3f} {va[2]:6.3f} {va[3]:6.3f}", flush=True)
             if step >= args.steps:
                 break
+    if args.per_class:
+        fmt = lambda iou: " ".join("   -  " if v != v else f"{v:6.3f}" for v in iou.tolist())  # noqa: E731 (nan: absent)
+        print(f"per-class IoU (classes 0..{num_classes - 1}; -: absent from truth and prediction)")
+        print(f"  train {fmt(tr[4])}\n  val   {fmt(va[4])}")
 
 
 if __name__ == "__main__":

@@ -99,26 +99,32 @@ def graph(n: int, seed: int) -> Data:
 
 def build(name):
     """A variant by name; ``gmnn@inter_k=16`` (``@key=value``, several joined by ``@``): with
-    those ``mixer_args`` over the variant's own (integers, floats or strings)."""
+    those ``mixer_args`` over the variant's own (true / false, integers, floats or strings);
+    a key ``down.<key>`` goes to its ``down_args`` instead (``gmnn@value_pos=false@down.value_pos=false``)."""
     base, *pairs = name.split("@")   # main() has checked that base is a variant
-    extra = {}
+    extra = {"mixer_args": {}, "down_args": {}}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:
             raise SystemExit(f"--variants: expected key=value after '@' in {name!r}, got {pair!r}")
+        group, key = ("down_args", key[5:]) if key.startswith("down.") else ("mixer_args", key)
+        if value in ("true", "false"):
+            extra[group][key] = value == "true"
+            continue
         for cast in (int, float, str):
             try:
-                extra[key] = cast(value)
+                extra[group][key] = cast(value)
                 break
             except ValueError:
                 continue
     torch.manual_seed(0)
-    if not extra:
+    if not pairs:
         return VARIANTS[base](num_classes=16)
-    defaults = getattr(VARIANTS[base], "DEFAULTS", {}).get("mixer_args")
-    if defaults is None:
+    defaults = getattr(VARIANTS[base], "DEFAULTS", {})
+    if defaults.get("mixer_args") is None:
         raise SystemExit(f"--variants: {base!r} has no mixer_args to change ({name!r})")
-    return VARIANTS[base](num_classes=16, mixer_args={**defaults, **extra})
+    args = {g: {**(defaults.get(g) or {}), **e} for g, e in extra.items() if e}
+    return VARIANTS[base](num_classes=16, **args)
 
 
 def kdtree_query(pos: torch.Tensor):

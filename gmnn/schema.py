@@ -141,6 +141,7 @@ MODEL: Dict[str, Spec] = {
     "model.weights": optional(list_of(number(0), nonempty=True)), "model.learnable_weights": BOOL,
     "model.share_planes": POS_INT, "model.mixer_args": optional(MAPPING), "model.mixer_args.score": STR,
     "model.mixer_args.inter": BOOL | STR, "model.mixer_args.inter_k": optional(POS_INT),
+    "model.mixer_args.value_pos": BOOL, "model.down_args.value_pos": BOOL,
     "model.down": STR, "model.down_args": optional(MAPPING), "model.down_args.impl": STR, "model.down_args.score": STR,
     "model.up": STR, "model.up_args": optional(MAPPING), "model.up_args.k": POS_INT, "model.up_args.score": STR,
     "model.ratio": number(0, 1, lo_open=True), "model.sampler": STR, "model.sampler_backend": STR,

@@ -75,7 +75,7 @@ class IntraSet(nn.Module):
     def __init__(self, channels: int, levels: Sequence[int], weights: Optional[Sequence[float]] = None,
                  learnable_weights: bool = False, share_planes: int = 8, score: str = "ccm",
                  score_args: Optional[dict] = None, impl: str = "fused", mask_padding: bool = True,
-                 chunk_edges: int = 16384, aggregation: str = "auto"):
+                 chunk_edges: int = 16384, aggregation: str = "auto", value_pos: bool = False):
         super().__init__()
         check_channels("channels", channels)
         if impl not in IMPLS:
@@ -92,6 +92,12 @@ class IntraSet(nn.Module):
             args.setdefault("k", self.levels.k_max)
         self.score = SCORING.build(score, channels, self.heads, **args)
         self.value = nn.Linear(channels, channels)  # g3
+        if not isinstance(value_pos, bool):
+            raise ValueError(f"value_pos: expected true or false, got {value_pos!r}")
+        # value_pos: the values carry a linear embedding of the offset, g3(x_j) + D_v (e_i - e_j), as
+        # PointMixer's do (the paper's eq. 6 has g3(x_j) alone; off by default)
+        self.value_pos = nn.Linear(3, channels, bias=False) if value_pos else None
+        self.pos_scale = float(args.get("pos_scale", 10.0))
         self.mask_padding = bool(mask_padding)
         self.chunk_edges = int(chunk_edges)
         # how the ccm score and the level fold run (no config key): "auto" / "torch" the tensor
@@ -114,8 +120,20 @@ class IntraSet(nn.Module):
         """u [Nq, C] for the queries of ``nbrs`` (features x_dst) among its sources (x_src)."""
         if self.impl == "reference":
             return self._reference(x_src, x_dst, nbrs)
-        return aggregate(self.value(x_src), nbrs.level(self.k_max), self.weights(x_src, x_dst, nbrs),
-                         self.aggregation)
+        k = self.k_max
+        w = self.weights(x_src, x_dst, nbrs)
+        return self.with_position(aggregate(self.value(x_src), nbrs.level(k), w, self.aggregation), w, nbrs)
+
+    def with_position(self, u: torch.Tensor, w: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
+        """u plus sum_j W_ij D_v (e_i - e_j) when ``value_pos`` (else u): the values' position
+        term. D_v is linear, so the sum is D_v applied per head to the weighted offsets
+        sum_j W_hij (e_i - e_j) [Nq, H, 3]: no per-edge [C] rows."""
+        if self.value_pos is None:
+            return u
+        H, n, k = w.shape
+        rel = nbrs.rel[:, :k] * self.pos_scale
+        offsets = torch.bmm(w.permute(1, 0, 2), rel.to(w.dtype))                        # [Nq, H, 3]
+        return u + torch.einsum("nhd,hcd->nhc", offsets, self.value_pos.weight.view(H, -1, 3)).reshape(n, -1)
 
     def weights(self, x_src, x_dst, nbrs: Neighbourhood) -> torch.Tensor:
         """W [H, Nq, k_max]: one weight per (head, query, neighbour slot) with u_i = sum_j W_ij g3(x_j).
@@ -172,7 +190,7 @@ class IntraSet(nn.Module):
         for l, nb in self._level_maps(nbrs):
             s = self.score(prep, nb, slice(None), nb.k)
             a = masked_softmax(s, nb.valid if self.mask_padding else None)
-            term = self.levels.weight[l] * weighted_gather(values, nb.idx, a)
+            term = self.levels.weight[l] * self.with_position(weighted_gather(values, nb.idx, a), a, nb)
             u = term if u is None else u + term
         return u
 
@@ -308,10 +326,10 @@ class CCMMixer(nn.Module):
                  share_planes: int = 8, score: str = "ccm", score_args: Optional[dict] = None,
                  inter="edges", inter_k: Optional[int] = None, inter_hidden: Optional[int] = None,
                  mask_padding: bool = True, chunk_edges: int = 16384, aggregation: str = "auto",
-                 impl: Optional[str] = None, norm: str = "batch", **unused):
+                 impl: Optional[str] = None, norm: str = "batch", value_pos: bool = False, **unused):
         super().__init__()
         self.intra = IntraSet(channels, levels, weights, learnable_weights, share_planes, score, score_args,
-                              impl or self.impl, mask_padding, chunk_edges, aggregation)
+                              impl or self.impl, mask_padding, chunk_edges, aggregation, value_pos)
         lv = self.intra.levels
         self.inter_name = inter_name(inter)
         self.chunk_edges = int(chunk_edges)
@@ -352,9 +370,10 @@ class CCMMixer(nn.Module):
                 nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, k, backend=nbrs.backend)
             w = self.intra.weights(x, x, nbrs)
             # the reference keeps the tensor path of the inter-set too (the oracle of the kernel)
-            return mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(k), w, nbrs, self.chunk_edges,
-                                      lambda v, i, a: aggregate(v, i, a, self.intra.aggregation),
-                                      impl="torch" if reference else self.edge_impl, inter_k=self.inter_k)
+            out = mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(k), w, nbrs, self.chunk_edges,
+                                     lambda v, i, a: aggregate(v, i, a, self.intra.aggregation),
+                                     impl="torch" if reference else self.edge_impl, inter_k=self.inter_k)
+            return self.intra.with_position(out, w, nbrs)  # the inter-set mixes the g3 terms only
         u = self.intra(x, x, nbrs)
         if reference:  # the reference queries its own inter-set map too
             nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, self.inter_k, backend=nbrs.backend)

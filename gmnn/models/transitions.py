@@ -57,11 +57,11 @@ class MixDown(_Sampling):
                  sampler_backend: str = "auto", norm: str = "batch", share_planes: int = 8, score: str = "ccm",
                  score_args: Optional[dict] = None, learnable_weights: bool = False, impl: str = "fused",
                  mask_padding: bool = True, chunk_edges: int = 16384, aggregation: str = "auto",
-                 mix_norm: str = "layer", **unused):
+                 mix_norm: str = "layer", value_pos: bool = False, **unused):
         super().__init__(ratio, sampler, sampler_backend)
         self.pre = LinearUnit(in_channels, out_channels, norm)
         self.agg = IntraSet(out_channels, levels, weights, learnable_weights, share_planes, score, score_args,
-                            impl, mask_padding, chunk_edges, aggregation)
+                            impl, mask_padding, chunk_edges, aggregation, value_pos)
         self.post = nn.Sequential(make_norm(mix_norm, out_channels), nn.ReLU(inplace=True))
 
     @property

@@ -90,7 +90,21 @@ def test_inter_set_ablation_selects_each_operator():
     assert names == ["EdgeInterSet", "InterSet", "NoneType"]
 
 
-@pytest.mark.parametrize("experiment", ["ablation_ksets", "ablation_levels", "ablation_interset"])
+def test_value_position_ablation_switches_mixers_and_transitions_together():
+    default = model_cfg()
+    rows = [model_cfg(job) for job in jobs("ablation_values")]
+    assert [r["mixer_args"]["value_pos"] for r in rows] == [True, False]
+    assert rows[0] == default                                                    # the default is its first row
+    for row in rows:
+        assert {k: v for k, v in row.items() if k not in ("mixer_args", "down_args")} == \
+            {k: v for k, v in default.items() if k not in ("mixer_args", "down_args")}
+        bb = built(row).backbone
+        blocks = [b.mixer.intra for s in (*bb.enc, *bb.dec) for b in s]
+        on = row["mixer_args"]["value_pos"]
+        assert all((m.value_pos is not None) == on for m in blocks + [d.agg for d in bb.down])
+
+
+@pytest.mark.parametrize("experiment", ["ablation_ksets", "ablation_levels", "ablation_interset", "ablation_values"])
 def test_every_ablation_job_builds_and_runs(experiment):
     b = batch_of(250, seed=2)
     for job in jobs(experiment):

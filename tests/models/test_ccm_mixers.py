@@ -190,3 +190,56 @@ def test_inverse_mixing_csr_survives_underflowing_groups():
     ref = inv.scatter_sum(a.unsqueeze(-1) * msg.view(60, 1, h, -1))[:60]
     assert torch.isfinite(got).all()
     torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-5)
+
+
+def _naive_position_values(mixer, x_src, x_dst, nbrs):
+    """sum_j W_ij (g3(x_j) + D_v (pos_scale (e_i - e_j))) edge by edge: the oracle of value_pos."""
+    intra = mixer.intra if isinstance(mixer, CCMMixer) else mixer
+    w = intra.weights(x_src, x_dst, nbrs)                                       # [H, Nq, k]
+    H, n, k = w.shape
+    idx = nbrs.level(k)
+    rel = nbrs.pos.unsqueeze(1) - nbrs.source_pos[idx]                          # [Nq, k, 3]
+    vals = intra.value(x_src)[idx] + intra.value_pos(rel * intra.pos_scale)     # [Nq, k, C]
+    return (w.permute(1, 2, 0).repeat_interleave(x_src.shape[1] // H, dim=2) * vals).sum(1)
+
+
+@pytest.mark.parametrize("grad", [True, False])
+def test_value_pos_intra_set_equals_the_per_edge_sum(grad):
+    from gmnn.models.mixers import IntraSet
+
+    torch.manual_seed(0)
+    x, nbrs = _setup([220, 140], 48)
+    intra = IntraSet(16, [16, 32, 48], value_pos=True).double()
+    with torch.set_grad_enabled(grad):
+        torch.testing.assert_close(intra(x, x, nbrs), _naive_position_values(intra, x, x, nbrs),
+                                   rtol=1e-9, atol=1e-11)
+    # a transition down: queries are a subset of the sources, so e_i - e_j crosses two node sets
+    keep = torch.arange(0, x.shape[0], 4)
+    down = nbrs.rows(keep, 48)
+    torch.testing.assert_close(intra(x, x[keep], down), _naive_position_values(intra, x, x[keep], down),
+                               rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.parametrize("inter", ["edges", "summary", "none"])
+def test_value_pos_fused_equals_reference_with_grads(inter):
+    fused, ref = _pair([16, 32, 48, 64], inter=inter, value_pos=True)
+    assert fused.intra.value_pos is not None
+    x, nbrs = _setup([260, 190], 64)
+    x1, x2 = x.clone().requires_grad_(), x.clone().requires_grad_()
+    a, b = fused(x1, nbrs), ref(x2, nbrs)
+    torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-11)
+    a.sin().sum().backward()
+    b.sin().sum().backward()
+    torch.testing.assert_close(x1.grad, x2.grad, rtol=1e-9, atol=1e-11)
+    torch.testing.assert_close(fused.intra.value_pos.weight.grad, ref.intra.value_pos.weight.grad,
+                               rtol=1e-9, atol=1e-11)
+    # the position term is what value_pos adds: without it the same weights give another output
+    plain = CCMMixer(16, [16, 32, 48, 64], inter=inter).double()
+    plain.load_state_dict({n: t for n, t in fused.state_dict().items() if "value_pos" not in n})
+    assert (plain(x, nbrs) - a.detach()).abs().max() > 1e-3
+
+
+def test_value_pos_off_by_default_and_checked():
+    assert CCMMixer(16).intra.value_pos is None
+    with pytest.raises(ValueError, match="value_pos"):
+        CCMMixer(16, value_pos="yes")

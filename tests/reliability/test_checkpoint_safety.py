@@ -200,13 +200,35 @@ def test_a_run_of_a_variant_class_checkpoint_resumes_with_todays_config(tmp_path
         check_resume_checkpoint(str(path), "gmnn", OmegaConf.create({"model": {"_target_": "gmnn.models.EVSegNet"}}))
 
 
-def test_the_packaged_checkpoint_written_by_the_variant_class_loads():
-    from gmnn.models import SegmentationNet
+def test_the_packaged_checkpoint_is_todays_default_gmnn():
+    from gmnn.models import SegmentationNet, variant_config
     from gmnn.pretrained import pretrained_path
     from gmnn.training.checkpoint import checkpoint_info, read_checkpoint
 
     path = pretrained_path()
-    assert checkpoint_info(read_checkpoint(path), path)["model_config"]["_target_"] == "gmnn.models.GMNN"
+    assert checkpoint_info(read_checkpoint(path), path)["model_config"]["_target_"] == "gmnn.models.SegmentationNet"
     model, info = load_model(path)
     assert type(model) is SegmentationNet and info["variant"] == "gmnn" and model.config["name"] == "gmnn"
-    assert model.config["weights"] == [0.1, 0.2, 0.3, 0.4] and model.config["enc_blocks"] == [0, 1, 2, 4, 1]
+    default = variant_config("gmnn")
+    for key in ("widths", "enc_blocks", "dec_blocks", "levels", "weights", "mixer_args", "down_args", "down", "up"):
+        assert model.config[key] == default[key], key
+    assert model.backbone.enc[1][0].mixer.intra.value_pos is not None
+
+
+def test_a_checkpoint_from_before_value_pos_loads_without_it(tmp_path):
+    """Stored configs of runs before the position embedding of the values name no value_pos:
+    they rebuild as they were trained (off), weights and all, not with today's default."""
+    from gmnn.models import GMNN
+
+    old = {"inter": "edges", "inter_k": None, "score": "ccm"}
+    model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5], mixer_args=old,
+                 down_args={})
+    assert model.backbone.enc[1][0].mixer.intra.value_pos is None
+    for target in ("gmnn.models.SegmentationNet", "gmnn.models.GMNN"):
+        stored = model.get_config()
+        if target == "gmnn.models.GMNN":
+            stored = {k: v for k, v in stored.items() if k != "name"} | {"plugins": []}
+        back, _ = load_model(write_checkpoint(tmp_path / "old.ckpt", model, target, stored, 2))
+        assert back.backbone.enc[1][0].mixer.intra.value_pos is None and back.backbone.down[0].agg.value_pos is None
+        for k, v in model.state_dict().items():
+            assert torch.equal(back.state_dict()[k], v)

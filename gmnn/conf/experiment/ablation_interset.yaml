@@ -5,7 +5,7 @@
 # per-edge terms sent back to each neighbour and normalised over its inverse set;
 # summary: the earlier operator, g4(u_i) of every set over the k = 16 inverse map;
 # none: intra-set mixing only. Everything else is the default GMNN (parameter counts differ:
-# 3.82 M, 4.46 M, 3.54 M).
+# 3.83 M, 4.47 M, 3.55 M).
 defaults:
   - override /model: gmnn
 

@@ -1,4 +1,4 @@
-# GMNN: Collaborative Contextual Mixing everywhere (docs/models.md). About 3.82 M parameters.
+# GMNN: Collaborative Contextual Mixing everywhere (docs/models.md). About 3.83 M parameters.
 # CCM (levels 16, 32, 48, 64 with weights 0.1..0.4, then PointMixer's inter-set mixing of
 # the per-edge terms through the inverse map) in the encoder and decoder blocks, CCM
 # aggregation in transition down (FPS /4), transition up through the inverted down map.
@@ -17,3 +17,7 @@ mixer_args:
   inter_k: null                # edges: the slots whose terms the inter-set takes (null: all, the
                                # paper's reading; 16: the CPU configuration); summary: its map
                                # (null: the smallest level)
+  value_pos: true              # values g3(x_j) + D_v(e_i - e_j), a linear position embedding as in
+                               # PointMixer's code (false: eq. 6 as printed, g3(x_j) alone; docs/models.md)
+down_args:
+  value_pos: true              # the same in the transitions down
