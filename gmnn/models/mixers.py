@@ -120,9 +120,8 @@ class IntraSet(nn.Module):
         """u [Nq, C] for the queries of ``nbrs`` (features x_dst) among its sources (x_src)."""
         if self.impl == "reference":
             return self._reference(x_src, x_dst, nbrs)
-        k = self.k_max
         w = self.weights(x_src, x_dst, nbrs)
-        return self.with_position(aggregate(self.value(x_src), nbrs.level(k), w, self.aggregation), w, nbrs)
+        return self.with_position(aggregate(self.value(x_src), nbrs.level(self.k_max), w, self.aggregation), w, nbrs)
 
     def with_position(self, u: torch.Tensor, w: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
         """u plus sum_j W_ij D_v (e_i - e_j) when ``value_pos`` (else u): the values' position
