@@ -12,9 +12,9 @@ different lengths are comparable step by step. Every ``--every`` steps it prints
 training loss since the last line and, in eval mode: overall accuracy (OA), mIoU over the
 classes present, object-vs-background accuracy and object identity accuracy (of the
 object events predicted as an object, the share given their own class), on the training
-windows (augmented, as served) and on the validation windows. Used for the choice of the default task in
-docs/training.md. Run one probe at a time: two torch processes on two cores are several
-times slower each.
+windows (augmented, as served) and on the validation windows. Used for the choice of the
+default task in docs/training.md. Run one probe at a time: two torch processes on two
+cores are several times slower each.
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ def scores(model, loader, num_classes: int, max_batches=None):
     r = m.compute()
     binary = r["tp"] + r["fp"] + r["tn"] + r["fn"]
     objects = r["confmat"][1:, 1:].double()  # rows: truth, columns: prediction, background (0) left out
-    identity = float(objects.trace() / objects.sum()) if objects.sum() else float("nan")  # nan: no object predicted
+    predicted = float(objects.sum())
+    identity = float(objects.trace()) / predicted if predicted else float("nan")  # nan: no object predicted
     return float(r["oa"]), float(r["miou"]), (r["tp"] + r["tn"]) / max(binary, 1), identity, r["iou"]
 
 
