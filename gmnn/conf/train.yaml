@@ -50,8 +50,8 @@ scheduler:
   min_lr_ratio: 0.02
 loss:
   name: cross_entropy   # or focal (+ gamma)
-  # null, a list of num_classes numbers, or inverse_frequency (1/sqrt(freq) from the first
-  # batch): the default weighs the rare object classes up, so short runs do not settle on
+  # null, a list of num_classes numbers, or inverse_frequency (1/sqrt(freq) over the training
+  # split): the default weighs the rare object classes up, so short runs do not settle on
   # "all background" (the paper does not say; experiment=paper sets null)
   class_weights: inverse_frequency
   label_smoothing: null  # cross_entropy's option (null: its default, 0; focal takes gamma instead)

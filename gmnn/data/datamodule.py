@@ -389,6 +389,11 @@ class EventDataModule(L.LightningDataModule):
         sizes = {tuple(int(v) for v in s) for s in ds.payload["sensor_size"]}
         return list(sizes.pop()) if len(sizes) == 1 else None
 
+    def class_histogram(self, split: str = "train") -> torch.Tensor:
+        """[num_classes] labelled events per class in a split's kept windows (from its cache)."""
+        h = self.dataset(split).payload["label_hist"]
+        return torch.cat([h, h.new_zeros(max(0, self.num_classes - h.numel()))])
+
     def dataset(self, split: str) -> WindowDataset:
         if not self.datasets:
             raise RuntimeError("EventDataModule: call setup() first")

@@ -4,7 +4,7 @@
 ``loss: {name: cross_entropy, class_weights: null, label_smoothing: 0.0}`` or
 ``loss: {name: focal, gamma: 2.0, class_weights: null}``. ``class_weights`` is null,
 a list of ``num_classes`` non-negative numbers, or ``"inverse_frequency"`` (weights
-``1 / sqrt(frequency)`` estimated on the first training batch and then frozen; see
+``1 / sqrt(frequency)`` over the training split, or its first batch, then frozen; see
 :class:`SegmentationLoss`).
 """
 
@@ -99,14 +99,34 @@ class SegmentationLoss(nn.Module):
         t = target[target != self.ignore_index]
         if t.numel() == 0:
             return
-        freq = torch.bincount(t, minlength=self.num_classes).float()
-        freq = freq / freq.sum()
+        self.set_weights_from_counts(torch.bincount(t, minlength=self.num_classes))
+
+    @torch.no_grad()
+    def set_weights_from_counts(self, counts) -> None:
+        """``inverse_frequency`` weights (1 / sqrt(frequency), mean 1 over the present classes)
+        from per-class label counts, e.g. the training split's histogram; then frozen."""
+        counts = torch.as_tensor(counts, dtype=torch.float64).flatten()
+        if counts.numel() > self.num_classes or bool((counts < 0).any()) or float(counts.sum()) <= 0:
+            raise ValueError(f"class counts: expected at most {self.num_classes} non-negative counts with a "
+                             f"positive sum, got {counts.tolist()!r}")
+        counts = torch.cat([counts, counts.new_zeros(self.num_classes - counts.numel())])
+        freq = (counts / counts.sum()).to(self.weight)
         w = torch.where(freq > 0, freq.clamp(min=1e-6).rsqrt(), torch.zeros_like(freq))
         w = w / w[freq > 0].mean()
         # absent classes get the largest weight seen: if they turn up later they matter
         w[freq == 0] = w.max()
         self.weight.copy_(w)
         self.weights_frozen.fill_(True)
+
+    def weights_from_data(self, datamodule) -> bool:
+        """Sets the ``inverse_frequency`` weights from the whole training split
+        (``datamodule.class_histogram('train')``) when they are still to be estimated (not
+        already frozen, e.g. by a resumed checkpoint); returns whether it did. Without such a
+        data module the first training batch estimates them, as before."""
+        if not self.auto_weights or bool(self.weights_frozen) or not hasattr(datamodule, "class_histogram"):
+            return False
+        self.set_weights_from_counts(datamodule.class_histogram("train"))
+        return True
 
     def forward(self, logits: Tensor, target: Tensor) -> Tensor:
         if logits.ndim != 2 or logits.shape[1] != self.num_classes:

@@ -189,6 +189,10 @@ class SegmentationModule(pl.LightningModule):
             self.log(f"{stage}/fp_boundary_share", float(scalars["fp_boundary_share"]), sync_dist=False)
         return scalars
 
+    def on_fit_start(self) -> None:
+        # inverse_frequency class weights from the whole training split, not its first batch
+        self.criterion.weights_from_data(getattr(self.trainer, "datamodule", None))
+
     def training_step(self, batch, batch_idx: int) -> Tensor:
         return self._step(batch, "train", self.train_metrics)
 

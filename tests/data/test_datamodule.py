@@ -119,6 +119,19 @@ def test_without_test_known_the_split_is_empty_and_the_report_leaves_it_out(esd_
     assert _loader(dm, "known") is None and _loader(dm, "val") is not None
 
 
+def test_class_histogram_counts_every_kept_training_event(ready):
+    dm, _ = ready
+    ds = dm.dataset("train")
+    counts = torch.zeros(dm.num_classes, dtype=torch.long)
+    for i in range(len(ds)):
+        counts += torch.bincount(ds[i].y[ds[i].y >= 0], minlength=dm.num_classes)
+    hist = dm.class_histogram("train")
+    assert hist.shape == (16,) and torch.equal(hist, counts) and int(hist[11:].sum()) == 0
+    assert int(dm.class_histogram("test")[11:].sum()) > 0  # the unknown objects' ids
+    with pytest.raises(ValueError, match="split 'nope'"):
+        dm.class_histogram("nope")
+
+
 def test_windows_nmax_skips_and_summary(ready):
     dm, _ = ready
     summary = dm.dataset_summary()

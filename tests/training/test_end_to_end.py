@@ -80,6 +80,17 @@ def test_train_writes_checkpoints_logs_config_and_report(tiny_runs):
         params = sum(p.numel() for p in ck["state_dict"].values() if p.dtype.is_floating_point)
         assert ev["parameters"] > 0 and ev["parameters"] <= params
         assert ck["gmnn"]["sensor_size"] == [346, 260]  # the training recordings' sensor, for prediction's check
+    # inverse_frequency class weights come from the whole training split, not its first batch
+    from hydra.utils import instantiate
+
+    from gmnn.training.losses import SegmentationLoss
+
+    dm = instantiate(compose("train", tiny_overrides(tmp, "gmnn", "run_gmnn")).data, _convert_="all")
+    dm.setup("fit")
+    expected = SegmentationLoss(16, class_weights="inverse_frequency")
+    expected.set_weights_from_counts(dm.class_histogram("train"))
+    ck = torch.load(gmnn["last_checkpoint"], weights_only=True)["state_dict"]
+    assert torch.allclose(ck["criterion.weight"], expected.weight) and bool(ck["criterion.weights_frozen"])
 
 
 def test_report_scores_val_known_unknown_apart_and_names_the_picking_split(tiny_runs):

@@ -50,6 +50,34 @@ def test_class_weights():
     assert bool(auto.weights_frozen)
 
 
+def test_inverse_frequency_weights_from_the_training_split():
+    class Data:  # a data module's class histogram: 6, 2, 0 (absent) and 1 events
+        def class_histogram(self, split):
+            assert split == "train"
+            return torch.tensor([6, 2, 0, 1])
+
+    auto = SegmentationLoss(4, class_weights="inverse_frequency")
+    assert auto.weights_from_data(Data()) and bool(auto.weights_frozen)
+    w = auto.weight
+    assert w[1] / w[0] == pytest.approx(math.sqrt(3)) and w[3] / w[0] == pytest.approx(math.sqrt(6))
+    assert w[2] == pytest.approx(float(w.max())) and float(w[[0, 1, 3]].mean()) == pytest.approx(1.0)
+    # the same as a batch holding those labels would give
+    batch = SegmentationLoss(4, class_weights="inverse_frequency")
+    batch.train()
+    batch(torch.zeros(9, 4), torch.tensor([0] * 6 + [1] * 2 + [3]))
+    assert torch.allclose(batch.weight, w)
+    # frozen (a resumed run, or already estimated) or not estimated at all: left alone
+    auto.weight.fill_(5.0)
+    assert not auto.weights_from_data(Data()) and float(auto.weight[0]) == 5.0
+    fixed = SegmentationLoss(4, class_weights=[1.0, 2.0, 3.0, 4.0])
+    assert not fixed.weights_from_data(Data()) and fixed.weight.tolist() == [1.0, 2.0, 3.0, 4.0]
+    fresh = SegmentationLoss(4, class_weights="inverse_frequency")
+    assert not fresh.weights_from_data(object()) and not bool(fresh.weights_frozen)  # no histogram: first batch
+    for bad in ([1, 2, 3, 4, 5], [1, -1], [0, 0]):
+        with pytest.raises(ValueError, match="class counts"):
+            fresh.set_weights_from_counts(bad)
+
+
 @pytest.mark.parametrize(
     "cfg, match",
     [
