@@ -45,7 +45,7 @@ def set_impl(model, impl: str, training: bool) -> None:
     """``torch``: the tensor paths (main before issue 14's kernels); ``edge``: the edge inter-set
     kernel forced everywhere, scores on the tensor path; ``kernels``: the defaults (``auto``: the
     edge kernel where gmnn.ops.edge_mix.pays says it is faster, the gather-sum backward and
-    weighted-scatter kernels); ``no_gsum``: the defaults but the gather-sum backward on its
+    weighted-scatter kernels; the grouped edge path elsewhere); ``no_gsum``: the defaults but the gather-sum backward on its
     chunked tensor path; ``b3a5f72``: the rules of main at that commit (score and edge kernels
     at H <= 4 in training, H <= 8 in eval; InverseMixing's tensor form with gradients)."""
     if impl not in IMPLS:
@@ -63,16 +63,18 @@ def set_impl(model, impl: str, training: bool) -> None:
 
 def blocks(repeats: int, inter_ks) -> None:
     """One CCM block per resolution at the training batch's node counts (4 x 5000 events),
-    training forward + backward and eval forward: the tensor paths, the edge kernel alone and
-    the score kernel alone, each as a median and as the median of paired ratios."""
+    training forward + backward and eval forward: the tensor paths, the edge kernel alone, the
+    grouped edge path alone and the score kernel alone, each as a median and as the median of
+    paired ratios."""
     from gmnn.models.neighbourhood import Neighbourhood
     from gmnn.models.unet import MixerBlock
 
     print(f"# one CCM block, {torch.get_num_threads()} thread(s), load avg {_load():.1f}, "
           f"{'CPU' if CLOCK is time.process_time else 'wall'} ms, median of {repeats} (x: paired speed-up)")
     print(f"{'C':>4} {'nodes':>6} {'H':>3} {'inter_k':>7} {'mode':>5} {'tensors':>8} {'edge kernel':>15} "
-          f"{'score kernel':>15}")
-    combos = {"tensors": ("torch", "torch"), "edge": ("kernel", "torch"), "score": ("torch", "kernel")}
+          f"{'edge grouped':>15} {'score kernel':>15}")
+    combos = {"tensors": ("torch", "torch"), "edge": ("kernel", "torch"), "grouped": ("grouped", "torch"),
+              "score": ("torch", "kernel")}
     for C, n in [(32, 20000), (64, 5000), (128, 1250), (256, 316), (512, 80)]:
         for ik in inter_ks:
             torch.manual_seed(0)
@@ -96,9 +98,9 @@ def blocks(repeats: int, inter_ks) -> None:
                         if rep:
                             ts[c].append(dt)
                 med = {c: statistics.median(v) * 1e3 for c, v in ts.items()}
-                x_of = {c: statistics.median(a / b for a, b in zip(ts["tensors"], ts[c])) for c in ("edge", "score")}
+                x_of = {c: statistics.median(a / b for a, b in zip(ts["tensors"], ts[c])) for c in combos if c != "tensors"}
                 print(f"{C:>4} {n:>6} {C // 8:>3} {str(ik):>7} {mode:>5} {med['tensors']:>8.0f} "
-                      f"{med['edge']:>7.0f} ({x_of['edge']:.2f}x) {med['score']:>7.0f} ({x_of['score']:.2f}x)")
+                      + " ".join(f"{med[c]:>7.0f} ({x_of[c]:.2f}x)" for c in ("edge", "grouped", "score")))
 
 
 def main(argv=None) -> None:

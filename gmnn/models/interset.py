@@ -29,7 +29,7 @@ from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.registries import INTER_SETS  # noqa: F401  (its home; re-exported here)
 from gmnn.ops import edge_mix
 
-EDGE_IMPLS = ("auto", "kernel", "torch")
+EDGE_IMPLS = ("auto", "kernel", "torch", "grouped")
 
 
 def inter_name(inter) -> str:
@@ -112,9 +112,11 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
 
     ``impl``: ``kernel`` runs the softmax and sum of every head through
     :func:`gmnn.ops.edge_mix.edge_softmax_sum` (CPU; any H: nothing per edge is
-    materialised there); ``torch`` the tensor code below (the reference,
-    and any device); ``auto`` the kernel where it applies and measured faster
-    (:func:`gmnn.ops.edge_mix.pays`: few heads, i.e. the fine resolutions).
+    materialised there); ``grouped`` the factored form with the contraction as one batched
+    product per source node (:func:`grouped_contraction`: no [n, k, H, H] gather, no [n, k, C]
+    terms; any device); ``torch`` the tensor code below (the reference, and any device);
+    ``auto`` the kernel where it applies and measured faster (:func:`gmnn.ops.edge_mix.pays`:
+    few heads, i.e. the fine resolutions), else ``grouped``.
     """
     if impl not in EDGE_IMPLS:
         raise ValueError(f"impl: expected one of {EDGE_IMPLS}, got {impl!r}")
@@ -125,8 +127,8 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     h = weights.shape[0]
     C = values.shape[1]
     if impl == "auto":
-        impl = "kernel" if aggregate is not None and edge_mix.supported(values, weights) and edge_mix.pays(h, k) \
-            else "torch"
+        impl = "torch" if aggregate is None else \
+            "kernel" if edge_mix.supported(values, weights) and edge_mix.pays(h, k) else "grouped"
     if impl == "torch" and (h * h >= C or aggregate is None):
         # the [n, k, C] terms themselves; their sum is u when they cover every slot
         def terms_of(r):
@@ -151,12 +153,56 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
         r = edge_mix.edge_softmax_sum(weights.reshape(h, n * k), proj, pos, op.score_term.bias, op.value.bias,
                                       inv.target, k)
         return u + op.spread(r)
-    g = proj.index_select(0, idx.reshape(-1)).view(n, k, h, -1)                     # [n, k, H, 2H']
-    lin = torch.matmul(weights.permute(1, 2, 0).unsqueeze(-2), g).squeeze(-2)       # [n, k, 2H']
+    if impl == "grouped" and not grouped_is_larger(idx, nbrs, h, proj.shape[2]):
+        lin = grouped_contraction(weights, proj, idx, nbrs)                          # [n, k, 2H']
+    else:
+        g = proj.index_select(0, idx.reshape(-1)).view(n, k, h, -1)                 # [n, k, H, 2H']
+        lin = torch.matmul(weights.permute(1, 2, 0).unsqueeze(-2), g).squeeze(-2)   # [n, k, 2H']
     s_term, v = lin.split(op.heads, dim=-1)
     scores = torch.relu(op.position_scores(-nbrs.rel[:, :k]) + s_term + op.score_term.bias)
     vals = torch.relu(v + op.value.bias)
     return u + op.combine(scores, vals, inv, nbrs.num_source)
+
+
+def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = None) -> Tuple[torch.Tensor, int]:
+    """(slot [E], D): pair e = i * k + s of ``idx`` [n, k] sits at row ``slot[e]`` of a
+    [num_source, D] layout grouped by its source j = idx[i, s] (D = the largest in-degree;
+    unused rows stay empty). Cached in ``cache`` per map width."""
+    key = ("source_slots", idx.shape[1])
+    if cache is not None and key in cache:
+        return cache[key]
+    src = idx.reshape(-1)
+    perm = torch.sort(src, stable=True).indices
+    counts = torch.bincount(src, minlength=num_source)
+    start = torch.cumsum(counts, 0) - counts
+    sorted_src = src.index_select(0, perm)
+    d = int(counts.max()) if counts.numel() else 0
+    slot = torch.empty_like(src)
+    slot[perm] = sorted_src * d + (torch.arange(src.numel(), device=src.device) - start.index_select(0, sorted_src))
+    out = (slot, d)
+    if cache is not None:
+        cache[key] = out
+    return out
+
+
+def grouped_is_larger(idx: torch.Tensor, nbrs: Neighbourhood, heads: int, out: int) -> bool:
+    """Whether the by-source layout ([Ns, D] rows of H + O) would hold more than the gather it
+    replaces ([n, k, H, O]): only where a few sources are picked far more often than the rest."""
+    n, k = idx.shape
+    _, d = source_slots(idx, nbrs.num_source, nbrs.cache)
+    return nbrs.num_source * d * (heads + out) > n * k * heads * out
+
+
+def grouped_contraction(weights: torch.Tensor, proj: torch.Tensor, idx: torch.Tensor, nbrs: Neighbourhood):
+    """lin[i, s] = weights[:, i, s] @ proj[idx[i, s]] ([n, k, O]) for weights [H, n, k] and
+    proj [Ns, H, O], as one batched product per source node over its pairs, so that no
+    [n, k, H, O] gather is formed (the pairs are laid out by source, :func:`source_slots`)."""
+    h, n, k = weights.shape
+    ns = proj.shape[0]
+    slot, d = source_slots(idx, ns, nbrs.cache)
+    w = weights.permute(1, 2, 0).reshape(n * k, h)
+    grouped = w.new_zeros(ns * d, h).index_copy(0, slot, w).view(ns, d, h)
+    return torch.bmm(grouped, proj).view(ns * d, -1).index_select(0, slot).view(n, k, -1)
 
 
 @INTER_SETS.register("edges")

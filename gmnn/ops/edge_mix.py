@@ -40,12 +40,14 @@ _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract
 PARALLEL_PAIRS = 1 << 14
 def pays(heads: int, k: int = 64) -> bool:
     """Whether :func:`edge_softmax_sum` is the faster path for ``heads`` heads and ``k``
-    inter-set slots per row, with or without gradients: H <= 8 (resolutions 0-1), or H <= 16
-    (resolution 2) when the inter-set takes all 64 slots. Measured one CCM block per
-    resolution on the idle 2-core machine, 1 and 2 threads (docs/benchmarks.md): 1.2-2.4x at
-    H <= 8, 1.1-1.6x at H = 16 over 64 slots, 0.6-1.0x at H = 16 over 16 slots and above; the
-    kernel's head loops cost H x 2H per pair where the tensor code's GEMMs grow better with H."""
-    return heads <= 8 or (heads <= 16 and k >= 64)
+    inter-set slots per row, with or without gradients, against the grouped tensor path
+    (:func:`gmnn.models.interset.grouped_contraction`): H <= 4 (resolution 0), or H = 8
+    (resolution 1) when the inter-set takes all 64 slots. Measured one CCM block per
+    resolution at the training batch's node counts on the idle 2-core machine, 2 threads
+    (docs/benchmarks.md, 2026-12-20): the kernel 1.0-1.3x at H = 4, 1.07-1.35x at H = 8 over
+    64 slots, 0.85-0.93x at H = 8 over 16 slots, 0.8-1.0x at H >= 16; the kernel's head loops
+    cost H x 2H per pair where the batched products grow better with H."""
+    return heads <= 4 or (heads <= 8 and k >= 64)
 
 
 @numba.jit(**_NB)

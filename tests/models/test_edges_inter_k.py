@@ -37,7 +37,7 @@ def _by_hand(mixer, x, nbrs, ke):
 
 
 @pytest.mark.parametrize("channels", [16, 64])   # H * H < C (factored / kernel) and >= C (the terms)
-@pytest.mark.parametrize("edge_impl", ["torch", "kernel"])
+@pytest.mark.parametrize("edge_impl", ["torch", "kernel", "grouped"])
 def test_prefix_inter_set_equals_the_loop(channels, edge_impl):
     torch.manual_seed(0)
     mixer = CCMMixer(channels, [4, 8, 12], inter="edges", inter_k=4).double().eval()
