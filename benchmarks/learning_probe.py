@@ -66,7 +66,7 @@ def main(argv=None) -> None:
     ap.add_argument("--init-from", default=None,
                     help="warm start: a checkpoint (or 'pretrained') whose tensors of matching name and shape are loaded")
     ap.add_argument("--per-class", action="store_true",
-                    help="after the last step, print each class's IoU on the train and val windows")
+                    help="with every line, print each class's IoU on the train and val windows")
     ap.add_argument("--tensor-backward", action="store_true",
                     help="the gather-sum backward on its chunked tensor path (main before gmnn.ops.gather_sum_grad): "
                          "checks that the kernel leaves learning unchanged")
@@ -94,6 +94,7 @@ def main(argv=None) -> None:
     dm.prepare_data()
     dm.setup("fit")
     num_classes = int(cfg.data.num_classes)
+    criterion.weights_from_data(dm)  # as train.py's on_fit_start
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / 20))
     train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()
@@ -101,6 +102,8 @@ def main(argv=None) -> None:
           f"{num_classes} classes, lr {args.lr:g}; overrides: {' '.join(args.overrides) or '-'}")
     print(f"{'step':>5} {'s':>6} {'loss':>6} | {'train OA':>8} {'mIoU':>6} {'obj/bg':>6} {'ident':>6} | "
           f"{'val OA':>6} {'mIoU':>6} {'obj/bg':>6} {'ident':>6}")
+    if args.per_class:
+        print(f"  (per-class IoU lines: classes 0..{num_classes - 1}; -: absent from truth and prediction)")
     step, t0, losses = 0, time.perf_counter(), []
     model.train()
     while step < args.steps:
@@ -119,12 +122,15 @@ def main(argv=None) -> None:
                 print(f"{step:5d} {time.perf_counter() - t0:6.0f} {sum(recent) / len(recent):6.3f} | "
                       f"{tr[0]:8.3f} {tr[1]:6.3f} {tr[2]:6.3f} {tr[3]:6.3f} | "
                       f"{va[0]:6.3f} {va[1]:6.3f} {va[2]:6.3f} {va[3]:6.3f}", flush=True)
+                if args.per_class:
+                    print(f"  train {_per_class(tr[4])}\n  val   {_per_class(va[4])}", flush=True)
             if step >= args.steps:
                 break
-    if args.per_class:
-        fmt = lambda iou: " ".join("   -  " if v != v else f"{v:6.3f}" for v in iou.tolist())  # noqa: E731 (nan: absent)
-        print(f"per-class IoU (classes 0..{num_classes - 1}; -: absent from truth and prediction)")
-        print(f"  train {fmt(tr[4])}\n  val   {fmt(va[4])}")
+
+
+def _per_class(iou) -> str:
+    """One line of per-class IoU; '-' for a class absent from both truth and prediction."""
+    return " ".join("   -  " if v != v else f"{v:6.3f}" for v in iou.tolist())
 
 
 if __name__ == "__main__":
