@@ -44,9 +44,11 @@ def pays(heads: int, k: int = 64) -> bool:
     (:func:`gmnn.models.interset.grouped_contraction`): H <= 4 (resolution 0), or H = 8
     (resolution 1) when the inter-set takes all 64 slots. Measured one CCM block per
     resolution at the training batch's node counts on the idle 2-core machine, 2 threads
-    (docs/benchmarks.md, 2026-12-20): the kernel 1.0-1.3x at H = 4, 1.07-1.35x at H = 8 over
-    64 slots, 0.85-0.93x at H = 8 over 16 slots, 0.8-1.0x at H >= 16; the kernel's head loops
-    cost H x 2H per pair where the batched products grow better with H."""
+    (docs/benchmarks.md, 2026-12-20): at H >= 16, and at H = 8 over 16 slots, the grouped path
+    is the faster (1.1-1.4x over the kernel); at H = 4, and H = 8 over 64 slots, two runs
+    disagreed (the kernel 0.8-1.3x the grouped path's speed), and the kernel is kept there
+    since it builds nothing per edge. Its head loops cost H x 2H per pair where the batched
+    products grow better with H."""
     return heads <= 4 or (heads <= 8 and k >= 64)
 
 
