@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from gmnn.models.layers import EdgeNorm, check_channels, row_chunks
+from gmnn.models.layers import EdgeNorm, check_channels, linear_norm, row_chunks
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.registries import INTER_SETS  # noqa: F401  (its home; re-exported here)
 from gmnn.ops import edge_mix
@@ -244,7 +244,7 @@ class EdgeInterSet(nn.Module):
         """score_pos(delta(p)) [n, k, H], delta's last linear folded into score_pos: the same
         map without the [n, k, C] embedding (per edge 3 -> H instead of 3 -> C -> H)."""
         last = self.pos[3]
-        h = self.pos[2](self.pos[1](self.pos[0](offsets)))
+        h = torch.relu(linear_norm(self.pos[0], self.pos[1], offsets))
         w = self.score_pos.weight
         return F.linear(h, w @ last.weight, w @ last.bias)
 

@@ -6,6 +6,7 @@ from typing import List
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 NORMS = ("batch", "layer", "none")
 
@@ -47,6 +48,52 @@ class EdgeNorm(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.norm(x.reshape(-1, x.shape[-1])).view(x.shape)
+
+
+def linear_norm(linear: nn.Linear, norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``norm(linear(x))`` for a bias-free linear on few input channels (positions: 3).
+
+    With a node batch norm the output's batch statistics follow from x's first two
+    moments (mean W mu, variance diag(W S W^T), S x's [D, D] covariance), so the
+    norm folds into the linear's weights: one product over the rows instead of the
+    product, the norm and the norm's backward, each a slow pass over [E, 3] on CPU.
+    The same function of x and of the parameters (gradients included); the running
+    statistics are updated as ``nn.BatchNorm1d`` does. Other norms run as they are.
+    """
+    bn = norm.norm if isinstance(norm, EdgeNorm) else norm
+    flat = x.reshape(-1, x.shape[-1])
+    e = flat.shape[0]
+    if not isinstance(bn, nn.BatchNorm1d) or linear.bias is not None or (bn.training and e <= 1):
+        return norm(linear(x))
+    w = linear.weight
+    if bn.training or not bn.track_running_stats:
+        # moments in float64: float32 sums over ~1e6 rows, less their mean, lose digits
+        wide = flat.double()
+        mean = wide.mean(0)
+        cov = wide.t().mm(wide) / e - mean[:, None] * mean[None, :]
+        w64 = w.double()
+        mu = w64.mv(mean).to(w.dtype)
+        var = ((w64 @ cov) * w64).sum(1).clamp_min(0).to(w.dtype)
+        if bn.training and bn.track_running_stats:
+            _update_running(bn, mu, var, e)
+    else:
+        mu, var = bn.running_mean, bn.running_var
+    scale = torch.rsqrt(var + bn.eps)
+    if bn.affine:
+        scale = scale * bn.weight
+    shift = -mu * scale
+    if bn.affine:
+        shift = shift + bn.bias
+    return F.linear(x, w * scale[:, None], shift)
+
+
+@torch.no_grad()
+def _update_running(bn: nn.BatchNorm1d, mu: torch.Tensor, var: torch.Tensor, rows: int) -> None:
+    """nn.BatchNorm1d's update: momentum (or the cumulative mean when momentum is None), unbiased variance."""
+    bn.num_batches_tracked.add_(1)
+    m = 1.0 / float(bn.num_batches_tracked) if bn.momentum is None else bn.momentum
+    bn.running_mean.mul_(1 - m).add_(mu.detach(), alpha=m)
+    bn.running_var.mul_(1 - m).add_(var.detach() * (rows / (rows - 1)), alpha=m)
 
 
 class LinearUnit(nn.Sequential):

@@ -26,7 +26,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from gmnn.models.interset import EdgeInterSet, inter_name, mix_through_edges
-from gmnn.models.layers import EdgeNorm, LinearUnit, check_channels, heads_for
+from gmnn.models.layers import EdgeNorm, LinearUnit, check_channels, heads_for, linear_norm
 from gmnn.models.levels import masked_softmax
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.transitions import DOWN, UP, _Sampling
@@ -101,7 +101,7 @@ class PointMixerIntraSet(nn.Module):
             raise ValueError(f"pointmixer: built for k = {self.k} neighbours, got {k}")
         e = torch.relu(_pair_linear(self.energy, x, offsets, idx))
         e = self.bilinear(e, e)                                               # [n, k, k]
-        delta = self.pos(offsets)                                             # [n, k, C]
+        delta = self.pos[3](torch.relu(linear_norm(self.pos[0], self.pos[1], offsets)))   # [n, k, C]
         d = delta.view(n, k, -1, k).sum(2)                                    # [n, k, k]
         s = self.score(torch.cat([e, d], -1))                                 # [n, k, H]
         if valid is not None:
