@@ -156,21 +156,69 @@ def _gap(c, cell, lo, h, g):
 
 
 @numba.jit(**_NB)
+def _collect(q, i, qv, R, T, ss, order, start, lo, h, dims, bd, bi):
+    """Every source within squared distance T of query row i, into (bd, bi); returns their count.
+
+    Scans, per (x, y) column of cells that the ball of radius R (T with its rounding
+    margin) reaches, the contiguous run of points of the z cells it reaches. Writes
+    only the first ``bd.shape[0]`` and still counts the rest: a count above the
+    buffer tells the caller to grow it and scan again. (The buffers are arguments,
+    never reassigned here: growing them inside this loop measured 2.3x slower.)
+    """
+    ns, d = ss.shape
+    gx, gy, gz = dims[0], dims[1], dims[2]
+    cap = bd.shape[0]
+    if d == 3:
+        q0_, q1_, q2_ = q[i, 0], q[i, 1], q[i, 2]
+    else:
+        q0_ = q1_ = q2_ = q[i, 0]
+    count = 0
+    x0, x1 = _axis_cells(qv[0], R, lo[0], h[0], gx)
+    for cx in range(x0, x1 + 1):
+        gapx = _gap(qv[0], cx, lo[0], h[0], gx)
+        rem_x = R * R - gapx * gapx
+        if rem_x < 0:
+            continue
+        y0, y1 = _axis_cells(qv[1], math.sqrt(rem_x), lo[1], h[1], gy)
+        for cy in range(y0, y1 + 1):
+            gapy = _gap(qv[1], cy, lo[1], h[1], gy)
+            rem_y = rem_x - gapy * gapy
+            if rem_y < 0:
+                continue
+            z0, z1 = _axis_cells(qv[2], math.sqrt(rem_y), lo[2], h[2], gz)
+            col = (cx * gy + cy) * gz
+            for p in range(start[col + z0], start[col + z1 + 1]):
+                if d == 3:
+                    dx, dy, dz = q0_ - ss[p, 0], q1_ - ss[p, 1], q2_ - ss[p, 2]
+                    dist = dx * dx + dy * dy + dz * dz
+                else:
+                    diff = q[i, 0] - ss[p, 0]
+                    dist = diff * diff
+                    for a in range(1, d):
+                        diff = q[i, a] - ss[p, a]
+                        dist += diff * diff
+                if dist <= T:
+                    if count < cap:
+                        bd[count] = dist
+                        bi[count] = order[p]
+                    count += 1
+    return count
+
+
+@numba.jit(**_NB)
 def _query_range(q, ss, order, start, lo, h, dims, kk, k, margin, guess, offset, out, qorder, q0, q1):
     """Rows qorder[q0:q1] of ``out`` [nq, k]: the kk nearest sorted sources (+ offset), padded to k.
 
     Radius search then selection: every point within the squared radius T is
-    collected by scanning, per (x, y) column of cells that the ball reaches, the
-    contiguous run of points of the z cells it reaches; with at least kk of them
-    the k nearest are among them (exact), else T grows and the query is redone.
-    T starts at the previous query's k-th distance (queries run in cell order,
-    so neighbours have similar densities), slightly enlarged.
+    collected (:func:`_collect`); with at least kk of them the k nearest are among
+    them (exact), else T grows and the query is redone. T starts at the previous
+    query's k-th distance (queries run in cell order, so neighbours have similar
+    densities), slightly enlarged.
     ``ss``: the source points in cell order (``order`` maps back to their indices).
     ``margin``: relative slack on the search radius, which covers the rounding of
     the distances (input dtype) and of the cell boundaries (float64).
     """
     ns, d = ss.shape
-    gx, gy, gz = dims[0], dims[1], dims[2]
     cap = max(4 * kk, 64)
     bd = np.empty(cap, ss.dtype)
     bi = np.empty(cap, np.int64)
@@ -183,58 +231,22 @@ def _query_range(q, ss, order, start, lo, h, dims, kk, k, margin, guess, offset,
         i = qorder[r]
         for a in range(3):
             qv[a] = np.float64(q[i, a]) if a < d else 0.0
-        if d == 3:
-            q0_, q1_, q2_ = q[i, 0], q[i, 1], q[i, 2]
-        else:
-            q0_ = q1_ = q2_ = q[i, 0]
         while True:
-            count = 0
             R = math.sqrt(T * (1.0 + margin)) * (1.0 + margin) if T < np.inf else np.inf
-            x0, x1 = _axis_cells(qv[0], R, lo[0], h[0], gx)
-            for cx in range(x0, x1 + 1):
-                gapx = _gap(qv[0], cx, lo[0], h[0], gx)
-                rem_x = R * R - gapx * gapx
-                if rem_x < 0:
-                    continue
-                ry = math.sqrt(rem_x)
-                y0, y1 = _axis_cells(qv[1], ry, lo[1], h[1], gy)
-                for cy in range(y0, y1 + 1):
-                    gapy = _gap(qv[1], cy, lo[1], h[1], gy)
-                    rem_y = rem_x - gapy * gapy
-                    if rem_y < 0:
-                        continue
-                    z0, z1 = _axis_cells(qv[2], math.sqrt(rem_y), lo[2], h[2], gz)
-                    col = (cx * gy + cy) * gz
-                    for p in range(start[col + z0], start[col + z1 + 1]):
-                        if d == 3:
-                            dx, dy, dz = q0_ - ss[p, 0], q1_ - ss[p, 1], q2_ - ss[p, 2]
-                            dist = dx * dx + dy * dy + dz * dz
-                        else:
-                            diff = q[i, 0] - ss[p, 0]
-                            dist = diff * diff
-                            for a in range(1, d):
-                                diff = q[i, a] - ss[p, a]
-                                dist += diff * diff
-                        if dist <= T:
-                            if count == bd.shape[0]:  # grow the buffer
-                                nd = np.empty(2 * count, bd.dtype)
-                                ni = np.empty(2 * count, np.int64)
-                                nd[:count] = bd
-                                ni[:count] = bi
-                                bd, bi = nd, ni
-                            bd[count] = dist
-                            bi[count] = order[p]
-                            count += 1
+            count = _collect(q, i, qv, R, T, ss, order, start, lo, h, dims, bd, bi)
+            if count > bd.shape[0]:   # the buffers were too small: grow them, scan again
+                bd = np.empty(2 * count, ss.dtype)
+                bi = np.empty(2 * count, np.int64)
+                sd = np.empty(2 * count, ss.dtype)
+                si = np.empty(2 * count, np.int64)
+                nbucket = np.empty(2 * count + 1, np.int64)
+                continue
             if count >= kk or T == np.inf:
                 break
             # too few: enlarge the ball by the missing volume (and at least 1.5x in radius)
             grow = max(2.25, (1.2 * kk / max(count, 1)) ** (2.0 / 3.0))
             T = T * grow if T > 0 else np.inf
         # the collected points sorted by (distance, index): the first kk are the result
-        if sd.shape[0] < count:
-            sd = np.empty(bd.shape[0], bd.dtype)
-            si = np.empty(bd.shape[0], np.int64)
-            nbucket = np.empty(bd.shape[0] + 1, np.int64)
         _bucket_sort(bd, bi, count, sd, si, nbucket)
         for j in range(kk):
             out[i, j] = si[j] + offset
