@@ -34,16 +34,19 @@ four are run alternately and the speed-up is the median of paired ratios.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import threading
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__.py)
+
 import psutil
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # stage_profile
 
 from torch_geometric.data import Batch, Data  # noqa: E402
@@ -284,7 +287,8 @@ def main(argv=None):
 
     kd_ms = seq[KD][0] * 1e3
     print(f"# models_bench: torch {torch.__version__}, {torch.get_num_threads()} thread(s), "
-          f"{psutil.cpu_count()} CPU(s), load avg {psutil.getloadavg()[0]:.1f}")
+          f"{psutil.cpu_count()} CPU(s), load avg {psutil.getloadavg()[0]:.1f}, "
+          f"GOMP_SPINCOUNT {os.environ.get('GOMP_SPINCOUNT') or 'libgomp default'}")
     print(f"# seq: 1 graph of {args.n} events; batch: {args.graphs} graphs of {args.lo}-{args.hi} events "
           f"({results[0]['events'] if results else 0} in all); train: batch of 4 x {args.n // 2} events")
     print(f"# in-run baseline: {KD} on the seq graph, median {kd_ms:.1f} ms (round-robin with seq); "

@@ -23,10 +23,12 @@ import time
 import traceback
 from typing import Callable, Dict, List, Optional
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__.py)
+
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from gmnn import _optional  # noqa: E402
 from gmnn.ops import KNN, SAMPLERS, knn, knn_levels  # noqa: E402
@@ -230,6 +232,7 @@ def header(args) -> Dict[str, object]:
         "n": args.n, "repeat": args.repeat, "seed": args.seed, "k": K,
         "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
         "cpu_count": os.cpu_count(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"),
         "numpy": np.__version__,
     }
     for name in ("numba", "scipy", "pykdtree", "torch_cluster", "fpsample"):

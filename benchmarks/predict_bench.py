@@ -21,11 +21,13 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__.py)
+
 import numpy as np
 import psutil
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gmnn.data.events import make_events  # noqa: E402
 from gmnn.inference import Segmenter  # noqa: E402

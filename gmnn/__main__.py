@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import List, Optional
 
@@ -51,6 +52,8 @@ def environment_info() -> dict:
         "optional": _optional.report(),
         "torch_threads": torch.get_num_threads(),
         "torch_interop_threads": torch.get_num_interop_threads(),
+        # what torch's libgomp read when it loaded (gmnn/__init__.py sets a default)
+        "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"),
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "backends": {
             kind: {"available": reg.names(), "unavailable": reg.unavailable()} for kind, reg in REGISTRIES.items()
@@ -81,8 +84,8 @@ def _print_info(info: dict) -> None:
     print("optional:")
     for k, v in info["optional"].items():
         print(f"  {k:14s} {v}")
-    print(f"threads: torch {info['torch_threads']} (interop {info['torch_interop_threads']});"
-          f" cuda: {info['cuda'] or 'none'}")
+    print(f"threads: torch {info['torch_threads']} (interop {info['torch_interop_threads']}, "
+          f"GOMP_SPINCOUNT {info['gomp_spincount'] or 'libgomp default'}); cuda: {info['cuda'] or 'none'}")
     print("registered parts:")
     for kind, b in info["backends"].items():
         line = f"  {kind:8s} " + (", ".join(b["available"]) or "(none)")

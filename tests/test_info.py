@@ -29,3 +29,20 @@ def test_optional_require_names_the_package(monkeypatch):
     monkeypatch.setitem(_optional.OPTIONAL, "no_such_pkg_xyz", ("no-such-pkg-xyz", "a test"))
     with pytest.raises(ImportError, match=r"pip install no-such-pkg-xyz.*No module named"):
         _optional.require("no_such_pkg_xyz", "a test")
+
+
+def _spincount(code: str, **env) -> str:
+    clean = {k: v for k, v in __import__("os").environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
+    out = subprocess.run([sys.executable, "-c", code + "; import os; print(os.environ.get('GOMP_SPINCOUNT'))"],
+                         capture_output=True, text=True, check=True, env={**clean, **env})
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_importing_gmnn_first_sets_the_openmp_spin_default_and_leaves_a_users_choice():
+    from gmnn import SPINCOUNT_DEFAULT
+
+    assert _spincount("import gmnn") == SPINCOUNT_DEFAULT
+    assert _spincount("import gmnn", GOMP_SPINCOUNT="5") == "5"
+    assert _spincount("import gmnn", OMP_WAIT_POLICY="passive") == "None"
+    # torch already loaded: libgomp has read its settings, so setting it now would only mislead
+    assert _spincount("import torch, gmnn") == "None"
