@@ -18,7 +18,7 @@ num_source)`` and is driven by :func:`mix_through_edges`; any other one is calle
 
 from __future__ import annotations
 
-from typing import Callable, Optional, Tuple
+from typing import Callable, NamedTuple, Optional, Tuple
 
 import torch
 from torch import nn
@@ -164,10 +164,17 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     return u + op.combine(scores, vals, inv, nbrs.num_source)
 
 
-def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = None) -> Tuple[torch.Tensor, int]:
-    """(slot [E], D): pair e = i * k + s of ``idx`` [n, k] sits at row ``slot[e]`` of a
-    [num_source, D] layout grouped by its source j = idx[i, s] (D = the largest in-degree;
-    unused rows stay empty). Cached in ``cache`` per map width."""
+class SourceSlots(NamedTuple):
+    """The pairs of a map laid out by source node: pair e = i * k + s of ``idx`` [n, k] sits at
+    row ``slot[e]`` of a [num_source, d] layout grouped by its source j = idx[i, s] (d = the
+    largest in-degree); ``pair`` [num_source * d] is the inverse, with n * k for empty rows."""
+    slot: torch.Tensor
+    d: int
+    pair: torch.Tensor
+
+
+def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = None) -> SourceSlots:
+    """The by-source layout of ``idx``'s pairs (:class:`SourceSlots`), cached in ``cache`` per map width."""
     key = ("source_slots", idx.shape[1])
     if cache is not None and key in cache:
         return cache[key]
@@ -177,19 +184,53 @@ def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = Non
     start = torch.cumsum(counts, 0) - counts
     sorted_src = src.index_select(0, perm)
     d = int(counts.max()) if counts.numel() else 0
+    pairs = torch.arange(src.numel(), device=src.device)
     slot = torch.empty_like(src)
-    slot[perm] = sorted_src * d + (torch.arange(src.numel(), device=src.device) - start.index_select(0, sorted_src))
-    out = (slot, d)
+    slot[perm] = sorted_src * d + (pairs - start.index_select(0, sorted_src))
+    pair = torch.full((num_source * d,), src.numel(), dtype=src.dtype, device=src.device)
+    pair[slot] = pairs
+    out = SourceSlots(slot, d, pair)
     if cache is not None:
         cache[key] = out
     return out
+
+
+class _ToSlots(torch.autograd.Function):
+    """Pair rows [E, F] -> the by-source layout [Ns * d, F] (empty rows 0) as a gather through
+    ``pair``; its backward is the gather back through ``slot`` (:class:`_FromSlots`). Both ways
+    are gathers because the map is one-to-one: index_copy and index_add, the scatters autograd
+    would use, measured 3-4x slower than index_select on CPU."""
+
+    @staticmethod
+    def forward(ctx, rows, slot, pair):
+        ctx.save_for_backward(slot, pair)
+        return torch.cat([rows, rows.new_zeros(1, rows.shape[1])]).index_select(0, pair)
+
+    @staticmethod
+    def backward(ctx, grad):
+        slot, pair = ctx.saved_tensors
+        return _FromSlots.apply(grad, slot, pair), None, None
+
+
+class _FromSlots(torch.autograd.Function):
+    """The by-source layout [Ns * d, F] -> pair rows [E, F] (the transpose of :class:`_ToSlots`)."""
+
+    @staticmethod
+    def forward(ctx, grouped, slot, pair):
+        ctx.save_for_backward(slot, pair)
+        return grouped.index_select(0, slot)
+
+    @staticmethod
+    def backward(ctx, grad):
+        slot, pair = ctx.saved_tensors
+        return _ToSlots.apply(grad, slot, pair), None, None
 
 
 def grouped_is_larger(idx: torch.Tensor, nbrs: Neighbourhood, heads: int, out: int) -> bool:
     """Whether the by-source layout ([Ns, D] rows of H + O) would hold more than the gather it
     replaces ([n, k, H, O]): only where a few sources are picked far more often than the rest."""
     n, k = idx.shape
-    _, d = source_slots(idx, nbrs.num_source, nbrs.cache)
+    d = source_slots(idx, nbrs.num_source, nbrs.cache).d
     return nbrs.num_source * d * (heads + out) > n * k * heads * out
 
 
@@ -199,10 +240,11 @@ def grouped_contraction(weights: torch.Tensor, proj: torch.Tensor, idx: torch.Te
     [n, k, H, O] gather is formed (the pairs are laid out by source, :func:`source_slots`)."""
     h, n, k = weights.shape
     ns = proj.shape[0]
-    slot, d = source_slots(idx, ns, nbrs.cache)
+    lay = source_slots(idx, ns, nbrs.cache)
     w = weights.permute(1, 2, 0).reshape(n * k, h)
-    grouped = w.new_zeros(ns * d, h).index_copy(0, slot, w).view(ns, d, h)
-    return torch.bmm(grouped, proj).view(ns * d, -1).index_select(0, slot).view(n, k, -1)
+    grouped = _ToSlots.apply(w, lay.slot, lay.pair).view(ns, lay.d, h)
+    out = torch.bmm(grouped, proj).view(ns * lay.d, -1)
+    return _FromSlots.apply(out, lay.slot, lay.pair).view(n, k, -1)
 
 
 @INTER_SETS.register("edges")

@@ -18,14 +18,33 @@ def _batch(sizes=(50, 7, 30), seed=0):
 
 def test_source_slots_lay_each_pair_in_its_sources_block():
     idx = torch.tensor([[0, 2, 2], [1, 0, 2], [2, 2, 0]])
-    slot, d = source_slots(idx, 4)
+    slot, d, pair = source_slots(idx, 4)
     assert d == 5  # source 2 is picked five times; source 3 never
     assert len(set(slot.tolist())) == idx.numel() and int(slot.max()) < 4 * d   # one row per pair
     assert torch.equal(torch.div(slot, d, rounding_mode="floor"), idx.reshape(-1))
     # within a source's block, pairs keep their order (stable): source 2's pairs 1, 2, 5, 6, 7
     assert (slot[[1, 2, 5, 6, 7]] % d).tolist() == [0, 1, 2, 3, 4]
+    # the inverse: each used row names its pair, the empty ones the zero row (n * k)
+    assert torch.equal(pair[slot], torch.arange(idx.numel()))
+    assert (pair == idx.numel()).sum() == 4 * d - idx.numel()
     cache = {}
     assert source_slots(idx, 4, cache) is source_slots(idx, 4, cache)
+
+
+def test_the_layout_moves_are_each_others_transpose_with_gradients():
+    from gmnn.models.interset import _FromSlots, _ToSlots
+
+    idx = torch.tensor([[0, 2, 2], [1, 0, 2], [2, 2, 0]])
+    slot, _, pair = source_slots(idx, 4)
+    rows = torch.randn(idx.numel(), 2, dtype=torch.float64, requires_grad=True)
+    grouped = torch.randn(pair.numel(), 2, dtype=torch.float64, requires_grad=True)
+    # <to(rows), grouped> == <rows, from(grouped)>: the two are transposes
+    lhs = (_ToSlots.apply(rows, slot, pair) * grouped).sum()
+    rhs = (rows * _FromSlots.apply(grouped, slot, pair)).sum()
+    torch.testing.assert_close(lhs, rhs, rtol=1e-12, atol=1e-12)
+    assert torch.autograd.gradcheck(lambda r: _ToSlots.apply(r, slot, pair), (rows,))
+    assert torch.autograd.gradcheck(lambda g: _FromSlots.apply(g, slot, pair), (grouped,))
+    assert torch.autograd.gradgradcheck(lambda r: _ToSlots.apply(r, slot, pair) ** 2, (rows,))
 
 
 # 64 channels (8 heads): the by-source layout; 16 (2 heads): the padded graph's skewed in-degree
