@@ -52,10 +52,14 @@ def pays(heads: int, k: int = 64) -> bool:
     return heads <= 4 or (heads <= 8 and k >= 64)
 
 
+# Head counts whose kernels are compiled with H as a constant (loops unrolled): at H = 4
+# (resolution 0) that measured 1.4-1.55x the generic kernels' speed, at H = 8 no gain.
+SPECIALISED_HEADS = (1, 2, 4)
+
+
 @numba.jit(**_NB)
-def _project(W, P, e, j, lin):
+def _project(W, P, e, j, lin, H):
     """lin [2H] = sum_h W[h, e] P[j, h, :] (score and value halves of pair e)."""
-    H = W.shape[0]
     for o in range(2 * H):
         lin[o] = 0.0
     for h in range(H):
@@ -64,67 +68,83 @@ def _project(W, P, e, j, lin):
             lin[o] += w * P[j, h, o]
 
 
-@numba.jit(**_NB)
-def _forward_rows(W, P, pos, bs, bv, recv, e0, e1, m, den, num):
-    """Online softmax over pairs [e0, e1) in pair order (sequential in W and pos): per
-    receiver j and head o the running maximum m, sum of exp(a - m) den and of exp(a - m) b num."""
-    H = W.shape[0]
-    ns = P.shape[0]
-    lin = np.empty(2 * H, P.dtype)
-    for e in range(e0, e1):
-        j = recv[e]
-        if j >= ns:   # a sink pair (padded slot): in no receiver's set
-            continue
-        _project(W, P, e, j, lin)
-        for o in range(H):
-            sa = lin[o] + pos[e, o] + bs[o]
-            sb = lin[H + o] + bv[o]
-            a = sa if sa > 0 else 0.0
-            b = sb if sb > 0 else 0.0
-            mo = m[j, o]
-            if a > mo:
-                f = math.exp(mo - a)      # 0 for the first pair (mo = -inf)
-                den[j, o] = den[j, o] * f + 1.0
-                num[j, o] = num[j, o] * f + b
-                m[j, o] = a
-            else:
-                ex = math.exp(a - mo)
-                den[j, o] += ex
-                num[j, o] += ex * b
+def _make_kernels(heads: int):
+    """(forward, backward) row kernels; ``heads`` > 0 compiles them for that H (a constant to
+    numba, so its loops unroll), 0 for any H (read from W). Cached on disk per value."""
+
+    @numba.jit(**_NB)
+    def forward_rows(W, P, pos, bs, bv, recv, e0, e1, m, den, num):
+        """Online softmax over pairs [e0, e1) in pair order (sequential in W and pos): per
+        receiver j and head o the running maximum m, sum of exp(a - m) den and of exp(a - m) b num."""
+        H = heads if heads > 0 else W.shape[0]
+        ns = P.shape[0]
+        lin = np.empty(2 * H, P.dtype)
+        for e in range(e0, e1):
+            j = recv[e]
+            if j >= ns:   # a sink pair (padded slot): in no receiver's set
+                continue
+            _project(W, P, e, j, lin, H)
+            for o in range(H):
+                sa = lin[o] + pos[e, o] + bs[o]
+                sb = lin[H + o] + bv[o]
+                a = sa if sa > 0 else 0.0
+                b = sb if sb > 0 else 0.0
+                mo = m[j, o]
+                if a > mo:
+                    f = math.exp(mo - a)      # 0 for the first pair (mo = -inf)
+                    den[j, o] = den[j, o] * f + 1.0
+                    num[j, o] = num[j, o] * f + b
+                    m[j, o] = a
+                else:
+                    ex = math.exp(a - mo)
+                    den[j, o] += ex
+                    num[j, o] += ex * b
+
+    @numba.jit(**_NB)
+    def backward_rows(W, P, pos, bs, bv, recv, m, den, r, gr, e0, e1, gW, gP, gpos, gbias):
+        """Gradients for pairs [e0, e1): gW [H, E] and gpos [E, H] rows of these pairs, gP
+        [Ns, H, 2H] and gbias [2, H] this thread's own sums. m, den, r: the forward's, merged."""
+        H = heads if heads > 0 else W.shape[0]
+        ns = P.shape[0]
+        g2 = np.empty(2 * H, P.dtype)         # [ga; gb] of the pair
+        lin = np.empty(2 * H, P.dtype)
+        for e in range(e0, e1):
+            j = recv[e]
+            if j >= ns:
+                continue
+            _project(W, P, e, j, lin, H)
+            for o in range(H):
+                sa = lin[o] + pos[e, o] + bs[o]
+                sb = lin[H + o] + bv[o]
+                g = gr[j, o] * math.exp((sa if sa > 0 else 0.0) - m[j, o]) / den[j, o]    # gr_j * p_e
+                bval = sb if sb > 0 else 0.0
+                ga = g * (bval - r[j, o]) if sa > 0 else 0.0                   # d r / d a_e = p_e (b_e - r)
+                gb = g if sb > 0 else 0.0                                      # d r / d b_e = p_e
+                g2[o] = ga
+                g2[H + o] = gb
+                gpos[e, o] = ga
+                gbias[0, o] += ga
+                gbias[1, o] += gb
+            for h in range(H):
+                w = W[h, e]
+                acc = 0.0
+                for o in range(2 * H):
+                    acc += g2[o] * P[j, h, o]
+                    gP[j, h, o] += w * g2[o]
+                gW[h, e] = acc
+
+    return forward_rows, backward_rows
 
 
-@numba.jit(**_NB)
-def _backward_rows(W, P, pos, bs, bv, recv, m, den, r, gr, e0, e1, gW, gP, gpos, gbias):
-    """Gradients for pairs [e0, e1): gW [H, E] and gpos [E, H] rows of these pairs, gP
-    [Ns, H, 2H] and gbias [2, H] this thread's own sums. m, den, r: the forward's, merged."""
-    H = W.shape[0]
-    ns = P.shape[0]
-    g2 = np.empty(2 * H, P.dtype)         # [ga; gb] of the pair
-    lin = np.empty(2 * H, P.dtype)
-    for e in range(e0, e1):
-        j = recv[e]
-        if j >= ns:
-            continue
-        _project(W, P, e, j, lin)
-        for o in range(H):
-            sa = lin[o] + pos[e, o] + bs[o]
-            sb = lin[H + o] + bv[o]
-            g = gr[j, o] * math.exp((sa if sa > 0 else 0.0) - m[j, o]) / den[j, o]    # gr_j * p_e
-            bval = sb if sb > 0 else 0.0
-            ga = g * (bval - r[j, o]) if sa > 0 else 0.0                   # d r / d a_e = p_e (b_e - r)
-            gb = g if sb > 0 else 0.0                                      # d r / d b_e = p_e
-            g2[o] = ga
-            g2[H + o] = gb
-            gpos[e, o] = ga
-            gbias[0, o] += ga
-            gbias[1, o] += gb
-        for h in range(H):
-            w = W[h, e]
-            acc = 0.0
-            for o in range(2 * H):
-                acc += g2[o] * P[j, h, o]
-                gP[j, h, o] += w * g2[o]
-            gW[h, e] = acc
+_KERNELS = {}
+
+
+def _kernels(heads: int):
+    """The row kernels for ``heads`` heads (specialised for :data:`SPECIALISED_HEADS`)."""
+    key = heads if heads in SPECIALISED_HEADS else 0
+    if key not in _KERNELS:
+        _KERNELS[key] = _make_kernels(key)
+    return _KERNELS[key]
 
 
 def _ranges(num_pairs: int, k: int, workers: int):
@@ -161,7 +181,7 @@ class EdgeSoftmaxSum(torch.autograd.Function):
         npa = [t.numpy() for t in (W, P, pos, bs, bv, recv)]
         bufs = [t.numpy() for t in (m, den, num)]
         slot = {rg: i for i, rg in enumerate(ranges)}
-        _run(_forward_rows, ranges, lambda a, b: (*npa, a, b, *(x[slot[(a, b)]] for x in bufs)))
+        _run(_kernels(H)[0], ranges, lambda a, b: (*npa, a, b, *(x[slot[(a, b)]] for x in bufs)))
         if T > 1:   # merge the threads' online softmaxes
             M = m.amax(0)
             f = torch.where(m == float("-inf"), 0.0, torch.exp(m - M.clamp_min(torch.finfo(M.dtype).min)))
@@ -191,7 +211,7 @@ class EdgeSoftmaxSum(torch.autograd.Function):
         npa = [t.numpy() for t in (W, P, pos, bs, bv, recv, m, den, r, gr)]
         outs = [t.numpy() for t in (gW, gP, gpos, gbias)]
         slot = {rg: i for i, rg in enumerate(ranges)}
-        _run(_backward_rows, ranges,
+        _run(_kernels(H)[1], ranges,
              lambda a, b: (*npa, a, b, outs[0], outs[1][slot[(a, b)]], outs[2], outs[3][slot[(a, b)]]))
         dt = W.dtype
         gbias = gbias.sum(0).to(dt)

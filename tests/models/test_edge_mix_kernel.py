@@ -71,6 +71,22 @@ def test_kernel_threads_split_receivers_without_changing_results(monkeypatch):
         torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.parametrize("heads", edge_mix.SPECIALISED_HEADS)
+def test_kernels_compiled_for_a_head_count_equal_the_generic_ones(heads, monkeypatch):
+    W, P, pos, bs, bv, idx, inv = _inputs(60, 8, 40, heads, seed=5, sink=True)
+    runs = []
+    for specialised in (True, False):
+        if not specialised:
+            monkeypatch.setattr(edge_mix, "SPECIALISED_HEADS", ())
+        assert (edge_mix._kernels(heads) is edge_mix._KERNELS[heads if specialised else 0])
+        args = [t.clone().requires_grad_() for t in (W, P, pos, bs, bv)]
+        out = edge_mix.edge_softmax_sum(*args, inv.target, inv.k)
+        runs.append((out, *torch.autograd.grad((out * out).sum(), args)))
+    for a, b in zip(*runs):
+        torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
+    torch.testing.assert_close(runs[0][0], _loop_reference(W, P, pos, bs, bv, idx, 40), rtol=1e-12, atol=1e-12)
+
+
 def test_kernel_rejects_bad_shapes_and_devices():
     W, P, pos, bs, bv, idx, inv = _inputs(5, 3, 4, 2, seed=4)
     with pytest.raises(ValueError, match="recv \\[E\\]"):
