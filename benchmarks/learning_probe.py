@@ -30,7 +30,6 @@ import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__
 import torch
 
 
-
 def scores(model, loader, num_classes: int, max_batches=None):
     """(OA, mIoU over present classes, object-vs-background accuracy, object identity
     accuracy, per-class IoU) of ``model`` on ``loader``, from the project's own metrics
