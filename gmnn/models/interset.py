@@ -167,29 +167,41 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
 class SourceSlots(NamedTuple):
     """The pairs of a map laid out by source node: pair e = i * k + s of ``idx`` [n, k] sits at
     row ``slot[e]`` of a [num_source, d] layout grouped by its source j = idx[i, s] (d = the
-    largest in-degree); ``pair`` [num_source * d] is the inverse, with n * k for empty rows."""
+    largest in-degree); ``pair`` [num_source * d] is the inverse, with n * k for empty rows.
+    Pairs left out (padded slots) have ``slot`` = num_source * d, a zero row past the layout;
+    ``full``: none is left out."""
     slot: torch.Tensor
     d: int
     pair: torch.Tensor
+    full: bool
 
 
-def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = None) -> SourceSlots:
-    """The by-source layout of ``idx``'s pairs (:class:`SourceSlots`), cached in ``cache`` per map width."""
-    key = ("source_slots", idx.shape[1])
+def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = None,
+                 valid: Optional[torch.Tensor] = None) -> SourceSlots:
+    """The by-source layout of ``idx``'s pairs (:class:`SourceSlots`), cached in ``cache`` per map
+    width. ``valid`` [n, k]: only these pairs are laid out. A short graph's padded slots repeat
+    its farthest neighbour, which would give that node an in-degree of up to n * k: leaving them
+    out keeps d at the real in-degree (their results are discarded by the inverse map's sink)."""
+    key = ("source_slots", idx.shape[1], valid is not None)
     if cache is not None and key in cache:
         return cache[key]
     src = idx.reshape(-1)
-    perm = torch.sort(src, stable=True).indices
-    counts = torch.bincount(src, minlength=num_source)
+    e_all = src.numel()
+    pairs = torch.arange(e_all, device=src.device)
+    kept = pairs if valid is None else pairs[valid.reshape(-1)]
+    ksrc = src.index_select(0, kept)
+    perm = torch.sort(ksrc, stable=True).indices
+    counts = torch.bincount(ksrc, minlength=num_source)
     start = torch.cumsum(counts, 0) - counts
-    sorted_src = src.index_select(0, perm)
+    sorted_src = ksrc.index_select(0, perm)
     d = int(counts.max()) if counts.numel() else 0
-    pairs = torch.arange(src.numel(), device=src.device)
-    slot = torch.empty_like(src)
-    slot[perm] = sorted_src * d + (pairs - start.index_select(0, sorted_src))
-    pair = torch.full((num_source * d,), src.numel(), dtype=src.dtype, device=src.device)
-    pair[slot] = pairs
-    out = SourceSlots(slot, d, pair)
+    rows = sorted_src * d + (torch.arange(kept.numel(), device=src.device) - start.index_select(0, sorted_src))
+    placed = kept.index_select(0, perm)
+    slot = torch.full_like(src, num_source * d)
+    slot[placed] = rows
+    pair = torch.full((num_source * d,), e_all, dtype=src.dtype, device=src.device)
+    pair[rows] = placed
+    out = SourceSlots(slot, d, pair, kept.numel() == e_all)
     if cache is not None:
         cache[key] = out
     return out
@@ -202,49 +214,55 @@ class _ToSlots(torch.autograd.Function):
     would use, measured 3-4x slower than index_select on CPU."""
 
     @staticmethod
-    def forward(ctx, rows, slot, pair):
+    def forward(ctx, rows, slot, pair, full):
         ctx.save_for_backward(slot, pair)
+        ctx.full = full
         return torch.cat([rows, rows.new_zeros(1, rows.shape[1])]).index_select(0, pair)
 
     @staticmethod
     def backward(ctx, grad):
         slot, pair = ctx.saved_tensors
-        return _FromSlots.apply(grad, slot, pair), None, None
+        return _FromSlots.apply(grad, slot, pair, ctx.full), None, None, None
 
 
 class _FromSlots(torch.autograd.Function):
-    """The by-source layout [Ns * d, F] -> pair rows [E, F] (the transpose of :class:`_ToSlots`)."""
+    """The by-source layout [Ns * d, F] -> pair rows [E, F] (the transpose of :class:`_ToSlots`);
+    pairs left out of the layout get 0."""
 
     @staticmethod
-    def forward(ctx, grouped, slot, pair):
+    def forward(ctx, grouped, slot, pair, full):
         ctx.save_for_backward(slot, pair)
+        ctx.full = full
+        if not full:
+            grouped = torch.cat([grouped, grouped.new_zeros(1, grouped.shape[1])])
         return grouped.index_select(0, slot)
 
     @staticmethod
     def backward(ctx, grad):
         slot, pair = ctx.saved_tensors
-        return _ToSlots.apply(grad, slot, pair), None, None
+        return _ToSlots.apply(grad, slot, pair, ctx.full), None, None, None
 
 
 def grouped_is_larger(idx: torch.Tensor, nbrs: Neighbourhood, heads: int, out: int) -> bool:
     """Whether the by-source layout ([Ns, D] rows of H + O) would hold more than the gather it
     replaces ([n, k, H, O]): only where a few sources are picked far more often than the rest."""
     n, k = idx.shape
-    d = source_slots(idx, nbrs.num_source, nbrs.cache).d
+    d = source_slots(idx, nbrs.num_source, nbrs.cache, nbrs.valid_or_none(k)).d
     return nbrs.num_source * d * (heads + out) > n * k * heads * out
 
 
 def grouped_contraction(weights: torch.Tensor, proj: torch.Tensor, idx: torch.Tensor, nbrs: Neighbourhood):
     """lin[i, s] = weights[:, i, s] @ proj[idx[i, s]] ([n, k, O]) for weights [H, n, k] and
     proj [Ns, H, O], as one batched product per source node over its pairs, so that no
-    [n, k, H, O] gather is formed (the pairs are laid out by source, :func:`source_slots`)."""
+    [n, k, H, O] gather is formed (the pairs are laid out by source, :func:`source_slots`).
+    Padded slots of ``nbrs`` are left out and get 0 (the inter-set discards them)."""
     h, n, k = weights.shape
     ns = proj.shape[0]
-    lay = source_slots(idx, ns, nbrs.cache)
+    lay = source_slots(idx, ns, nbrs.cache, nbrs.valid_or_none(k))
     w = weights.permute(1, 2, 0).reshape(n * k, h)
-    grouped = _ToSlots.apply(w, lay.slot, lay.pair).view(ns, lay.d, h)
+    grouped = _ToSlots.apply(w, lay.slot, lay.pair, lay.full).view(ns, lay.d, h)
     out = torch.bmm(grouped, proj).view(ns * lay.d, -1)
-    return _FromSlots.apply(out, lay.slot, lay.pair).view(n, k, -1)
+    return _FromSlots.apply(out, lay.slot, lay.pair, lay.full).view(n, k, -1)
 
 
 @INTER_SETS.register("edges")

@@ -18,7 +18,8 @@ def _batch(sizes=(50, 7, 30), seed=0):
 
 def test_source_slots_lay_each_pair_in_its_sources_block():
     idx = torch.tensor([[0, 2, 2], [1, 0, 2], [2, 2, 0]])
-    slot, d, pair = source_slots(idx, 4)
+    slot, d, pair, full = source_slots(idx, 4)
+    assert full
     assert d == 5  # source 2 is picked five times; source 3 never
     assert len(set(slot.tolist())) == idx.numel() and int(slot.max()) < 4 * d   # one row per pair
     assert torch.equal(torch.div(slot, d, rounding_mode="floor"), idx.reshape(-1))
@@ -35,16 +36,37 @@ def test_the_layout_moves_are_each_others_transpose_with_gradients():
     from gmnn.models.interset import _FromSlots, _ToSlots
 
     idx = torch.tensor([[0, 2, 2], [1, 0, 2], [2, 2, 0]])
-    slot, _, pair = source_slots(idx, 4)
+    slot, _, pair, _ = source_slots(idx, 4)
     rows = torch.randn(idx.numel(), 2, dtype=torch.float64, requires_grad=True)
     grouped = torch.randn(pair.numel(), 2, dtype=torch.float64, requires_grad=True)
     # <to(rows), grouped> == <rows, from(grouped)>: the two are transposes
-    lhs = (_ToSlots.apply(rows, slot, pair) * grouped).sum()
-    rhs = (rows * _FromSlots.apply(grouped, slot, pair)).sum()
+    lhs = (_ToSlots.apply(rows, slot, pair, True) * grouped).sum()
+    rhs = (rows * _FromSlots.apply(grouped, slot, pair, True)).sum()
     torch.testing.assert_close(lhs, rhs, rtol=1e-12, atol=1e-12)
-    assert torch.autograd.gradcheck(lambda r: _ToSlots.apply(r, slot, pair), (rows,))
-    assert torch.autograd.gradcheck(lambda g: _FromSlots.apply(g, slot, pair), (grouped,))
-    assert torch.autograd.gradgradcheck(lambda r: _ToSlots.apply(r, slot, pair) ** 2, (rows,))
+    assert torch.autograd.gradcheck(lambda r: _ToSlots.apply(r, slot, pair, True), (rows,))
+    assert torch.autograd.gradcheck(lambda g: _FromSlots.apply(g, slot, pair, True), (grouped,))
+    assert torch.autograd.gradgradcheck(lambda r: _ToSlots.apply(r, slot, pair, True) ** 2, (rows,))
+
+
+def test_padded_slots_are_left_out_of_the_layout_and_read_zero():
+    from gmnn.models.interset import _FromSlots, _ToSlots
+
+    # a graph of 2 nodes at k = 4: the padded slots repeat the farthest neighbour
+    idx = torch.tensor([[0, 1, 1, 1], [1, 0, 0, 0]])
+    valid = torch.tensor([[True, True, False, False], [True, True, False, False]])
+    slot, d, pair, full = source_slots(idx, 2, valid=valid)
+    assert not full and d == 2                   # the real in-degree (4 with the padded slots)
+    flat = valid.reshape(-1)
+    assert (slot[~flat] == 2 * d).all()          # the zero row past the layout
+    assert torch.equal(pair[slot[flat]], flat.nonzero().view(-1))
+    rows = torch.randn(idx.numel(), 3, dtype=torch.float64, requires_grad=True)
+    grouped = torch.randn(pair.numel(), 3, dtype=torch.float64, requires_grad=True)
+    out = _FromSlots.apply(grouped, slot, pair, False)
+    assert (out[~flat] == 0).all()
+    lhs = (_ToSlots.apply(rows, slot, pair, False) * grouped).sum()
+    torch.testing.assert_close(lhs, (rows * out).sum(), rtol=1e-12, atol=1e-12)
+    assert torch.autograd.gradcheck(lambda r: _ToSlots.apply(r, slot, pair, False), (rows,))
+    assert torch.autograd.gradcheck(lambda g: _FromSlots.apply(g, slot, pair, False), (grouped,))
 
 
 # 64 channels (8 heads): the by-source layout; 16 (2 heads): the padded graph's skewed in-degree
