@@ -8,8 +8,7 @@ __version__ = "0.1.0"
 # torch's OpenMP threads (libgomp) spin for a while after every parallel region; gmnn's
 # compiled kernels (kNN, edge mixing, gather-sum backward) run in their own threads on the
 # same cores right after torch ops and lose the cores to that spin. A shorter spin measured
-# GMNN's training step 11-18 % cheaper and the default `python train.py` 1.55x faster on
-# 2 cores (docs/benchmarks.md). libgomp
+# GMNN's training step 11-18 % cheaper on 2 cores (docs/benchmarks.md). libgomp
 # reads it once, when torch loads: so only when torch is not imported yet and neither
 # GOMP_SPINCOUNT nor OMP_WAIT_POLICY is set (the user's choice wins).
 SPINCOUNT_DEFAULT = "10000"
