@@ -189,7 +189,7 @@ def source_slots(idx: torch.Tensor, num_source: int, cache: Optional[dict] = Non
     e_all = src.numel()
     pairs = torch.arange(e_all, device=src.device)
     kept = pairs if valid is None else pairs[valid.reshape(-1)]
-    ksrc = src.index_select(0, kept)
+    ksrc = src if valid is None else src.index_select(0, kept)
     perm = torch.sort(ksrc, stable=True).indices
     counts = torch.bincount(ksrc, minlength=num_source)
     start = torch.cumsum(counts, 0) - counts

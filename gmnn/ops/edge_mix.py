@@ -53,7 +53,8 @@ def pays(heads: int, k: int = 64) -> bool:
 
 
 # Head counts whose kernels are compiled with H as a constant (loops unrolled): at H = 4
-# (resolution 0) that measured 1.4-1.55x the generic kernels' speed, at H = 8 no gain.
+# (resolution 0) that measured 1.4x forward, 1.3x backward over the generic kernels, at H = 8
+# no gain (docs/benchmarks.md).
 SPECIALISED_HEADS = (1, 2, 4)
 
 
