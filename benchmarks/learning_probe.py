@@ -55,6 +55,24 @@ def scores(model, loader, num_classes: int, max_batches=None):
     return float(r["oa"]), float(r["miou"]), (r["tp"] + r["tn"]) / max(binary, 1), identity, r["iou"]
 
 
+def build_run(overrides, seed: int, output_dir: str):
+    """(cfg, model, criterion, data module) of ``python train.py <overrides>``: the model and
+    its loss built, the data set up for fitting, the class weights taken from the training
+    split as train.py's ``on_fit_start`` does (also used by train_profile.py)."""
+    from gmnn.training.config import compose
+    from gmnn.training.train import build_module, instantiate_clearly, validate_config
+
+    cfg = compose("train", [f"output_dir={output_dir}", "data.progress=false"] + list(overrides))
+    validate_config(cfg)
+    torch.manual_seed(seed)
+    module = build_module(cfg)
+    dm = instantiate_clearly(cfg.data, "data", _convert_="all")
+    dm.prepare_data()
+    dm.setup("fit")
+    module.criterion.weights_from_data(dm)
+    return cfg, module.model, module.criterion, dm
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=120)
@@ -78,24 +96,13 @@ def main(argv=None) -> None:
 
         GatherSum.backward_impl = "torch"
 
-    from gmnn.training.config import compose
-    from gmnn.training.train import build_module, instantiate_clearly, validate_config
-
-    cfg = compose("train", ["output_dir=outputs/learning_probe", "data.progress=false"] + list(args.overrides))
-    validate_config(cfg)
-    torch.manual_seed(args.seed)
-    module = build_module(cfg)
-    model, criterion = module.model, module.criterion
+    cfg, model, criterion, dm = build_run(args.overrides, args.seed, "outputs/learning_probe")
     if args.init_from:
         from gmnn.training.warm_start import warm_start
 
         ws = warm_start(model, args.init_from)
         print(f"init_from {args.init_from}: {len(ws['loaded'])} tensors loaded, afresh: {', '.join(ws['skipped'])}")
-    dm = instantiate_clearly(cfg.data, "data", _convert_="all")
-    dm.prepare_data()
-    dm.setup("fit")
     num_classes = int(cfg.data.num_classes)
-    criterion.weights_from_data(dm)  # as train.py's on_fit_start
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / 20))
     train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()

@@ -30,6 +30,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # stage_profile
 
+from learning_probe import build_run  # noqa: E402
 from stage_profile import print_table, profile_model  # noqa: E402
 
 
@@ -43,18 +44,7 @@ def main(argv=None) -> None:
     if args.batches < 1 or args.repeats < 1:
         raise SystemExit(f"--batches and --repeats: expected >= 1, got {args.batches} and {args.repeats}")
 
-    from gmnn.training.config import compose
-    from gmnn.training.train import build_module, instantiate_clearly, validate_config
-
-    cfg = compose("train", ["output_dir=outputs/train_profile", "data.progress=false"] + list(args.overrides))
-    validate_config(cfg)
-    torch.manual_seed(args.seed)
-    module = build_module(cfg)
-    model, criterion = module.model, module.criterion
-    dm = instantiate_clearly(cfg.data, "data", _convert_="all")
-    dm.prepare_data()
-    dm.setup("fit")
-    criterion.weights_from_data(dm)  # as train.py's on_fit_start
+    cfg, model, criterion, dm = build_run(args.overrides, args.seed, "outputs/train_profile")
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
     batches = [b for _, b in zip(range(args.batches), dm.train_dataloader())]
     val = next(iter(dm.val_dataloader()))

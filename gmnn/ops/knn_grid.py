@@ -218,7 +218,7 @@ def _query_range(q, ss, order, start, lo, h, dims, kk, k, margin, guess, offset,
     ``margin``: relative slack on the search radius, which covers the rounding of
     the distances (input dtype) and of the cell boundaries (float64).
     """
-    ns, d = ss.shape
+    d = ss.shape[1]
     cap = max(4 * kk, 64)
     bd = np.empty(cap, ss.dtype)
     bi = np.empty(cap, np.int64)
