@@ -63,10 +63,11 @@ def edge_terms(values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor) -
 
 
 def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tensor], nbrs: Neighbourhood, k: int,
-                      chunk_edges: int = 16384, with_sum: bool = True) -> torch.Tensor:
+                      chunk_edges: int = 16384, with_sum: bool = True, repeats: int = 0) -> torch.Tensor:
     """u + inter-set(u) for a self map ``nbrs`` whose intra-set terms over its first ``k``
     neighbours ``terms_of(rows)`` returns ([n_rows, k, C], summing to u over the slots);
-    ``with_sum=False``: the inter-set part alone.
+    ``with_sum=False``: the inter-set part alone. ``repeats``: padded slots past k that the
+    caller trimmed (:meth:`EdgeInterSet.position_scores`).
 
     With gradients (or in training mode) one pass; in eval mode without gradients, row
     chunks of about ``chunk_edges`` edges, so only the per-edge scores and values
@@ -81,7 +82,7 @@ def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tens
     if len(rows) == 1:
         terms = terms_of(rows[0])
         u = terms.sum(1) if with_sum else 0
-        scores, vals = op.edge_features(terms, offsets)
+        scores, vals = op.edge_features(terms, offsets, repeats)
     else:
         u = scores = vals = None
         for r in rows:
@@ -98,12 +99,14 @@ def mix_through_edges(op: "EdgeInterSet", terms_of: Callable[[slice], torch.Tens
 
 def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tensor, weights: torch.Tensor,
                        nbrs: Neighbourhood, chunk_edges: int = 16384, aggregate=None,
-                       impl: str = "auto", inter_k: Optional[int] = None) -> torch.Tensor:
+                       impl: str = "auto", inter_k: Optional[int] = None, repeats: int = 0) -> torch.Tensor:
     """:func:`mix_through_edges` for terms of the form m_is = W[h, i, s] * values[idx[i, s]]
     (CCM's: head h's channels scaled by its weight), the same numbers.
 
     ``inter_k``: only the terms of the first ``inter_k`` slots go through the inter-set
     (the inverse map of that prefix); u still sums all k. None: all k (PointMixer's).
+    ``repeats``: padded slots past the inter-set's that the caller trimmed from the map
+    (:meth:`EdgeInterSet.position_scores`).
 
     The inter-set's per-edge maps are linear in m, so A m_is = sum_h W_his (A_h values_j,h):
     per node a projection [Ns, H, H] once, per edge a gather and an H x H contraction
@@ -135,10 +138,11 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
             return edge_terms(values, idx[r, :k], weights[:, r, :k])
 
         if k == k_all:
-            return mix_through_edges(op, terms_of, nbrs, k, chunk_edges)
+            return mix_through_edges(op, terms_of, nbrs, k, chunk_edges, repeats=repeats)
         if aggregate is None:
             raise ValueError("inter_k: a prefix of the map needs aggregate (u sums every slot)")
-        return aggregate(values, idx, weights) + mix_through_edges(op, terms_of, nbrs, k, chunk_edges, with_sum=False)
+        return aggregate(values, idx, weights) + mix_through_edges(op, terms_of, nbrs, k, chunk_edges,
+                                                                   with_sum=False, repeats=repeats)
     u = aggregate(values, idx, weights)
     if k < k_all:
         idx, weights = idx[:, :k].contiguous(), weights[:, :, :k].contiguous()
@@ -149,7 +153,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     inv = nbrs.inverse(k)
     if impl == "kernel":
         # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
-        pos = op.position_scores(-nbrs.rel[:, :k]).reshape(n * k, h)
+        pos = op.position_scores(-nbrs.rel[:, :k], repeats).reshape(n * k, h)
         r = edge_mix.edge_softmax_sum(weights.reshape(h, n * k), proj, pos, op.score_term.bias, op.value.bias,
                                       inv.target, k)
         return u + op.spread(r)
@@ -159,7 +163,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
         g = proj.index_select(0, idx.reshape(-1)).view(n, k, h, -1)                 # [n, k, H, 2H']
         lin = torch.matmul(weights.permute(1, 2, 0).unsqueeze(-2), g).squeeze(-2)   # [n, k, 2H']
     s_term, v = lin.split(op.heads, dim=-1)
-    scores = torch.relu(op.position_scores(-nbrs.rel[:, :k]) + s_term + op.score_term.bias)
+    scores = torch.relu(op.position_scores(-nbrs.rel[:, :k], repeats) + s_term + op.score_term.bias)
     vals = torch.relu(v + op.value.bias)
     return u + op.combine(scores, vals, inv, nbrs.num_source)
 
@@ -295,16 +299,21 @@ class EdgeInterSet(nn.Module):
         self.score_term = nn.Linear(channels, heads)
         self.value = nn.Linear(channels, heads)
 
-    def edge_features(self, terms: torch.Tensor, offsets: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    def edge_features(self, terms: torch.Tensor, offsets: torch.Tensor,
+                      repeats: int = 0) -> Tuple[torch.Tensor, torch.Tensor]:
         """(scores a, values b), each [n, k, H], of the terms [n, k, C] at offsets [n, k, 3]."""
-        a = torch.relu(self.position_scores(offsets) + self.score_term(terms))
+        a = torch.relu(self.position_scores(offsets, repeats) + self.score_term(terms))
         return a, torch.relu(self.value(terms))
 
-    def position_scores(self, offsets: torch.Tensor) -> torch.Tensor:
+    def position_scores(self, offsets: torch.Tensor, repeats: int = 0) -> torch.Tensor:
         """score_pos(delta(p)) [n, k, H], delta's last linear folded into score_pos: the same
-        map without the [n, k, C] embedding (per edge 3 -> H instead of 3 -> C -> H)."""
+        map without the [n, k, C] embedding (per edge 3 -> H instead of 3 -> C -> H).
+
+        ``repeats``: the map had that many more slots per row, padding (copies of its last
+        slot) trimmed off (:meth:`Neighbourhood.width`); delta's batch norm still counts
+        them in training, so trimming leaves every number as it was."""
         last = self.pos[3]
-        h = torch.relu(linear_norm(self.pos[0], self.pos[1], offsets))
+        h = torch.relu(linear_norm(self.pos[0], self.pos[1], offsets, repeats))
         w = self.score_pos.weight
         return F.linear(h, w @ last.weight, w @ last.bias)
 

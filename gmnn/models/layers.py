@@ -50,7 +50,7 @@ class EdgeNorm(nn.Module):
         return self.norm(x.reshape(-1, x.shape[-1])).view(x.shape)
 
 
-def linear_norm(linear: nn.Linear, norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
+def linear_norm(linear: nn.Linear, norm: nn.Module, x: torch.Tensor, repeat_last: int = 0) -> torch.Tensor:
     """``norm(linear(x))`` for a bias-free linear on few input channels (positions: 3).
 
     With a node batch norm the output's batch statistics follow from x's first two
@@ -59,18 +59,31 @@ def linear_norm(linear: nn.Linear, norm: nn.Module, x: torch.Tensor) -> torch.Te
     product, the norm and the norm's backward, each a slow pass over [E, 3] on CPU.
     The same function of x and of the parameters (gradients included); the running
     statistics are updated as ``nn.BatchNorm1d`` does. Other norms run as they are.
+
+    ``repeat_last``: the batch statistics count every row of x's last column (x [..., m, D])
+    that many times more, as if x went on with those copies (the padded slots that a map
+    trimmed to :meth:`Neighbourhood.width` leaves out); the output covers x alone.
     """
     bn = norm.norm if isinstance(norm, EdgeNorm) else norm
     flat = x.reshape(-1, x.shape[-1])
-    e = flat.shape[0]
+    batch_stats = isinstance(bn, nn.BatchNorm1d) and (bn.training or not bn.track_running_stats)
+    last = x[..., -1, :].reshape(-1, x.shape[-1]) if repeat_last and batch_stats else None
+    e = flat.shape[0] + (0 if last is None else repeat_last * last.shape[0])
     if not isinstance(bn, nn.BatchNorm1d) or linear.bias is not None or (bn.training and e <= 1):
-        return norm(linear(x))
+        if last is None:
+            return norm(linear(x))
+        y = norm(linear(torch.cat([flat, last.repeat(repeat_last, 1)])))
+        return y[: flat.shape[0]].view(*x.shape[:-1], -1)
     w = linear.weight
-    if bn.training or not bn.track_running_stats:
+    if batch_stats:
         # moments in float64: float32 sums over ~1e6 rows, less their mean, lose digits
         wide = flat.double()
-        mean = wide.mean(0)
-        cov = wide.t().mm(wide) / e - mean[:, None] * mean[None, :]
+        total, second = wide.sum(0), wide.t().mm(wide)
+        if last is not None:
+            extra = last.double()
+            total, second = total + repeat_last * extra.sum(0), second + repeat_last * extra.t().mm(extra)
+        mean = total / e
+        cov = second / e - mean[:, None] * mean[None, :]
         w64 = w.double()
         mu = w64.mv(mean).to(w.dtype)
         var = ((w64 @ cov) * w64).sum(1).clamp_min(0).to(w.dtype)

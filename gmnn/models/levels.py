@@ -77,6 +77,16 @@ class LevelWeights(nn.Module):
         out = self.weight.new_zeros(len(self.unique_levels))
         return out.index_add(0, self.slot, self.weight)
 
+    def clamped(self, width: int) -> Tuple[List[int], torch.Tensor]:
+        """(levels, [U'] weights) over the first ``width`` slots of a map whose later slots are
+        all masked padding (:meth:`Neighbourhood.width`): a level past ``width`` then has the
+        softmax of the level at ``width``, so those levels merge into it, weights summed."""
+        if width >= self.k_max:
+            return self.unique_levels, self.folded()
+        ks = sorted({min(k, width) for k in self.unique_levels})
+        slot = torch.tensor([ks.index(min(k, width)) for k in self.unique_levels], device=self.weight.device)
+        return ks, self.weight.new_zeros(len(ks)).index_add(0, slot, self.folded())
+
     def slot_prior(self, k: int) -> torch.Tensor:
         """[k] sum of the weights of the levels that contain each slot (for pair priors)."""
         ks = torch.tensor(self.unique_levels, device=self.weight.device)

@@ -110,18 +110,23 @@ class IntraSet(nn.Module):
     def k_max(self) -> int:
         return self.levels.k_max
 
+    def width(self, nbrs: Neighbourhood) -> int:
+        """The slots of ``nbrs`` this layer reads: k_max, or fewer when the slots past them are
+        padding in every row (:meth:`Neighbourhood.width`) and masked, so they would add nothing."""
+        return nbrs.width(self.k_max) if self.mask_padding else self.k_max
+
     def _weights(self, s: torch.Tensor, valid: Optional[torch.Tensor], out=None) -> torch.Tensor:
         if self.impl == "single":
             w = masked_softmax(s, valid)
             return w if out is None else out.copy_(w)
-        return fold_level_weights(s, self.levels.unique_levels, self.levels.folded(), valid, out)
+        return fold_level_weights(s, *self.levels.clamped(s.shape[2]), valid, out)
 
     def forward(self, x_src: torch.Tensor, x_dst: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
         """u [Nq, C] for the queries of ``nbrs`` (features x_dst) among its sources (x_src)."""
         if self.impl == "reference":
             return self._reference(x_src, x_dst, nbrs)
         w = self.weights(x_src, x_dst, nbrs)
-        return self.with_position(aggregate(self.value(x_src), nbrs.level(self.k_max), w, self.aggregation), w, nbrs)
+        return self.with_position(aggregate(self.value(x_src), nbrs.level(w.shape[2]), w, self.aggregation), w, nbrs)
 
     def with_position(self, u: torch.Tensor, w: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
         """u plus sum_j W_ij D_v (e_i - e_j) when ``value_pos`` (else u): the values' position
@@ -135,7 +140,8 @@ class IntraSet(nn.Module):
         return u + torch.einsum("nhd,hcd->nhc", offsets, self.value_pos.weight.view(H, -1, 3)).reshape(n, -1)
 
     def weights(self, x_src, x_dst, nbrs: Neighbourhood) -> torch.Tensor:
-        """W [H, Nq, k_max]: one weight per (head, query, neighbour slot) with u_i = sum_j W_ij g3(x_j).
+        """W [H, Nq, k]: one weight per (head, query, neighbour slot) with u_i = sum_j W_ij g3(x_j);
+        k = :meth:`width` (k_max unless every slot past it is padding).
 
         ``fused``/``single``: the folded levels over the stage's sorted map; ``reference``:
         each level's own kNN query and softmax, placed on the slots of ``nbrs`` that hold
@@ -143,13 +149,13 @@ class IntraSet(nn.Module):
         """
         if self.impl == "reference":
             return self._reference_weights(x_src, x_dst, nbrs)
-        k = self.k_max
+        k = self.width(nbrs)
         prep = self.score.prepare(x_src, x_dst, nbrs)
         valid = nbrs.valid_or_none(k) if self.mask_padding else None
         if self.score_impl == "kernel":
             pair = self.score.pair
             return score_fold.score_fold(prep[0], prep[1], pair.out.weight, pair.out.bias, nbrs.level(k),
-                                         self.levels.unique_levels, self.levels.folded(), valid)
+                                         *self.levels.clamped(k), valid)
         n = nbrs.num_query
         chunks = [slice(0, n)] if torch.is_grad_enabled() else row_chunks(n, k, self.chunk_edges)
         if len(chunks) == 1:
@@ -224,7 +230,8 @@ class InverseMixing(nn.Module):
 
     def forward(self, owner_x: torch.Tensor, messages: torch.Tensor, nbrs: Neighbourhood,
                 k: Optional[int] = None, how: str = "auto") -> torch.Tensor:
-        k = nbrs.k if k is None else k
+        # padded slots go to the inverse map's sink: those past every row's real ones can go
+        k = nbrs.width(k)
         nq = nbrs.num_query
         member, owner = self.pair.node_terms(None, nbrs.source_pos, self.query(owner_x), nbrs.pos)
         t = self.pair.scores(member, owner, nbrs.level(k), slice(None))          # [H, Nq, k]
@@ -368,10 +375,15 @@ class CCMMixer(nn.Module):
             if reference:  # the reference queries its own maps: one per level, one for the union
                 nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, k, backend=nbrs.backend)
             w = self.intra.weights(x, x, nbrs)
+            # w may cover fewer slots than k (IntraSet.width: the rest is padding in every row);
+            # the inter-set's slots are trimmed alike, the trimmed ones counted in its norm
+            width = w.shape[2]
+            want = k if self.inter_k is None else self.inter_k
             # the reference keeps the tensor path of the inter-set too (the oracle of the kernel)
-            out = mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(k), w, nbrs, self.chunk_edges,
+            out = mix_weighted_edges(self.inter, self.intra.value(x), nbrs.level(width), w, nbrs, self.chunk_edges,
                                      lambda v, i, a: aggregate(v, i, a, self.intra.aggregation),
-                                     impl="torch" if reference else self.edge_impl, inter_k=self.inter_k)
+                                     impl="torch" if reference else self.edge_impl, inter_k=min(want, width),
+                                     repeats=want - min(want, width))
             return self.intra.with_position(out, w, nbrs)  # the inter-set mixes the g3 terms only
         u = self.intra(x, x, nbrs)
         if reference:  # the reference queries its own inter-set map too

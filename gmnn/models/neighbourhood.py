@@ -127,10 +127,31 @@ class Neighbourhood:
         return self.cache["padded"]
 
     def valid_or_none(self, k: Optional[int] = None) -> Optional[torch.Tensor]:
-        """``valid[:, :k]``, or None when nothing is padded (lets layers skip the masking)."""
+        """``valid[:, :k]``, or None when none of those slots is padded (lets layers skip the masking)."""
         if not self.padded:
             return None
-        return self.valid if k is None else self.valid[:, :k]
+        k = self.k if k is None else k
+        if k < self.k:
+            key = ("padded", k)
+            if key not in self.cache:
+                self.cache[key] = not bool(self.valid[:, :k].all())
+            if not self.cache[key]:
+                return None
+        return self.valid[:, :k]
+
+    def width(self, k: Optional[int] = None) -> int:
+        """How many of the first ``k`` slots hold a real neighbour in some row: ``k``, or fewer
+        when every graph of the batch has fewer than ``k`` nodes. The slots past it are padding
+        in every row (kNN pads a row after its real neighbours, :func:`padding_mask`), so a
+        layer that masks padding computes the same on the first ``width(k)`` slots alone."""
+        k = self.k if k is None else k
+        if k > self.k:
+            raise ValueError(f"k: {k} neighbours requested but this stage queried {self.k}")
+        if not self.padded:
+            return k
+        if "width" not in self.cache:
+            self.cache["width"] = int(self.valid.sum(1).max())
+        return min(k, self.cache["width"])
 
     def inverse(self, k: Optional[int] = None):
         """Inverse map of the first ``k`` neighbours (cached).
