@@ -38,6 +38,8 @@ class Neighbourhood:
     are the same node set (``self_map``), row i holds node i first.
     """
 
+    trim = True   # width(): False reports k, so layers compute on the padded map (A/Bs; no config key)
+
     def __init__(self, idx: torch.Tensor, pos: torch.Tensor, batch: torch.Tensor,
                  source_pos: Optional[torch.Tensor] = None, source_batch: Optional[torch.Tensor] = None,
                  backend: str = "auto"):
@@ -147,7 +149,7 @@ class Neighbourhood:
         k = self.k if k is None else k
         if k > self.k:
             raise ValueError(f"k: {k} neighbours requested but this stage queried {self.k}")
-        if not self.padded:
+        if not (self.trim and self.padded):
             return k
         if "width" not in self.cache:
             self.cache["width"] = int(self.valid.sum(1).max())

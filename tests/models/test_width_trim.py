@@ -78,11 +78,15 @@ def test_linear_norm_counts_the_repeated_last_column_as_copies(norm):
 
 
 def _untrimmed(monkeypatch):
+    """Turns trimming off (Neighbourhood.trim), recording (width it would have had, k) per call."""
     calls = []
     real = Neighbourhood.width
 
     def spy(self, k=None):
-        calls.append((real(self, k), self.k if k is None else k))
+        self.trim = True
+        would = real(self, k)
+        self.trim = False
+        calls.append((would, real(self, k)))
         return calls[-1][1]
 
     monkeypatch.setattr(Neighbourhood, "width", spy)
