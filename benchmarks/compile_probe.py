@@ -38,6 +38,20 @@ def median_ms(fn, repeats: int) -> float:
     return 1e3 * statistics.median(times)
 
 
+def block_setup(channels: int, nodes: int, graphs: int, **mixer_args):
+    """(pos, batch, block, x): one CCM MixerBlock (levels 16..64, the edges inter-set over all
+    slots, ``mixer_args`` over that) and its input over ``graphs`` graphs of ``nodes / graphs``
+    uniform random points (the remainder in the last graph); also used by switch_ab.py."""
+    if nodes < graphs or graphs < 1:
+        raise SystemExit(f"nodes {nodes} / graphs {graphs}: expected at least one node per graph")
+    torch.manual_seed(0)
+    pos = torch.rand(nodes, 3)
+    batch = torch.arange(graphs).repeat_interleave(nodes // graphs)
+    batch = torch.cat([batch, batch.new_full((nodes - batch.numel(),), graphs - 1)])
+    block = MixerBlock(channels, "ccm", [16, 32, 48, 64], {"norm": "batch", "inter_k": None, **mixer_args})
+    return pos, batch, block, torch.randn(nodes, channels, requires_grad=True)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--channels", type=int, default=256)
@@ -45,15 +59,8 @@ def main(argv=None) -> None:
     ap.add_argument("--graphs", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args(argv)
-    if args.nodes < args.graphs or args.graphs < 1:
-        raise SystemExit(f"--nodes {args.nodes} / --graphs {args.graphs}: expected at least one node per graph")
-    torch.manual_seed(0)
-    pos = torch.rand(args.nodes, 3)
-    batch = torch.arange(args.graphs).repeat_interleave(args.nodes // args.graphs)
-    batch = torch.cat([batch, batch.new_full((args.nodes - batch.numel(),), args.graphs - 1)])
+    pos, batch, block, x = block_setup(args.channels, args.nodes, args.graphs)
     nbrs = Neighbourhood.query(pos, batch, 64)
-    block = MixerBlock(args.channels, "ccm", [16, 32, 48, 64], {"norm": "batch", "inter_k": None})
-    x = torch.randn(args.nodes, args.channels, requires_grad=True)
     print(f"# compile_probe: torch {torch.__version__}, {torch.get_num_threads()} thread(s); block C = {args.channels}, "
           f"{args.graphs} graph(s), {args.nodes} nodes")
     for mode in ("eval", "train"):

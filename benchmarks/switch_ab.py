@@ -35,7 +35,7 @@ import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # learning_probe
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # learning_probe, compile_probe
 
 
 def parse_switch(text: str):
@@ -121,21 +121,14 @@ def run_batches(overrides, seed):
 
 
 def run_block(spec):
+    from compile_probe import block_setup
     from gmnn.models.neighbourhood import Neighbourhood
-    from gmnn.models.unet import MixerBlock
 
     try:
         channels, nodes, graphs = (int(v) for v in spec.split(","))
     except ValueError:
         raise SystemExit(f"--block: expected C,NODES,GRAPHS, got {spec!r}") from None
-    if nodes < graphs or graphs < 1:
-        raise SystemExit(f"--block: expected at least one node per graph, got {spec!r}")
-    torch.manual_seed(0)
-    pos = torch.rand(nodes, 3)
-    batch = torch.arange(graphs).repeat_interleave(nodes // graphs)
-    batch = torch.cat([batch, batch.new_full((nodes - batch.numel(),), graphs - 1)])
-    block = MixerBlock(channels, "ccm", [16, 32, 48, 64], {"norm": "batch", "inter_k": None, "value_pos": True})
-    x = torch.randn(nodes, channels, requires_grad=True)
+    pos, batch, block, x = block_setup(channels, nodes, graphs, value_pos=True)   # GMNN's values
 
     def infer():
         block.eval()
