@@ -11,7 +11,7 @@ import switch_ab  # noqa: E402
 from gmnn.models.neighbourhood import Neighbourhood  # noqa: E402
 
 
-def test_block_ab_prints_both_settings_and_restores_the_attribute(capsys):
+def test_block_ab_prints_both_settings_and_restores_the_attribute(capsys, monkeypatch):
     seen = []
     real = Neighbourhood.width
 
@@ -19,11 +19,8 @@ def test_block_ab_prints_both_settings_and_restores_the_attribute(capsys):
         seen.append(Neighbourhood.trim)
         return real(self, k)
 
-    Neighbourhood.width = spy
-    try:
-        switch_ab.main(["gmnn.models.neighbourhood:Neighbourhood.trim=true,false", "--block", "16,40,2", "--rounds", "1"])
-    finally:
-        Neighbourhood.width = real
+    monkeypatch.setattr(Neighbourhood, "width", spy)
+    switch_ab.main(["gmnn.models.neighbourhood:Neighbourhood.trim=true,false", "--block", "16,40,2", "--rounds", "1"])
     out = capsys.readouterr().out
     assert "A = True against B = False" in out
     assert "eval forward" in out and "training fwd + bwd" in out and "n = 4" in out

@@ -133,13 +133,17 @@ class Neighbourhood:
         if not self.padded:
             return None
         k = self.k if k is None else k
-        if k < self.k:
-            key = ("padded", k)
-            if key not in self.cache:
-                self.cache[key] = not bool(self.valid[:, :k].all())
-            if not self.cache[key]:
-                return None
+        if self._real_counts()[0] >= k:
+            return None
         return self.valid[:, :k]
+
+    def _real_counts(self):
+        """(fewest, most) real neighbours of a row; padding follows a row's real slots, so the
+        first k slots hold padding iff the fewest is below k."""
+        if "real" not in self.cache:
+            counts = self.valid.sum(1)
+            self.cache["real"] = (int(counts.min()), int(counts.max()))
+        return self.cache["real"]
 
     def width(self, k: Optional[int] = None) -> int:
         """How many of the first ``k`` slots hold a real neighbour in some row: ``k``, or fewer
@@ -151,9 +155,7 @@ class Neighbourhood:
             raise ValueError(f"k: {k} neighbours requested but this stage queried {self.k}")
         if not (self.trim and self.padded):
             return k
-        if "width" not in self.cache:
-            self.cache["width"] = int(self.valid.sum(1).max())
-        return min(k, self.cache["width"])
+        return min(k, self._real_counts()[1])
 
     def inverse(self, k: Optional[int] = None):
         """Inverse map of the first ``k`` neighbours (cached).
