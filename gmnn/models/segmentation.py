@@ -16,6 +16,7 @@ from typing import Any, Dict
 import torch
 from torch import nn
 
+from gmnn.models import eval_groups
 from gmnn.models.heads import SegmentationHead
 from gmnn.models.unet import UNet
 from gmnn.ops.checks import check_batch, check_pos
@@ -64,24 +65,6 @@ class EventModel(nn.Module):
     def get_config(self) -> Dict[str, Any]:
         """A copy of the primitive constructor arguments: ``type(model)(**cfg)`` rebuilds it."""
         return copy.deepcopy(self.config)
-
-
-# Eval-mode batches above this many nodes run in groups of whole graphs (see forward).
-EVAL_CHUNK_NODES = 12000
-
-
-def _graph_groups(batch: torch.Tensor, max_nodes: int):
-    """[(start, end)] node ranges of consecutive whole graphs, each about max_nodes or one graph."""
-    counts = torch.bincount(batch).tolist()
-    groups, start, size = [], 0, 0
-    for c in counts:
-        if size and size + c > max_nodes:
-            groups.append((start, start + size))
-            start, size = start + size, 0
-        size += c
-    if size:
-        groups.append((start, start + size))
-    return groups
 
 
 class SegmentationNet(EventModel):
@@ -157,17 +140,14 @@ class SegmentationNet(EventModel):
     def forward(self, data) -> torch.Tensor:
         """Logits [N, num_classes], in the order of ``data.pos``.
 
-        In eval mode a batch of more than :data:`EVAL_CHUNK_NODES` nodes runs in groups of
-        whole graphs of about that size: each graph's output does not depend on the others
-        there (kNN, sampling and softmaxes stay within a graph, norms use running
-        statistics), and a working set of ~10 k nodes stays in cache, where one pass over
-        60 k nodes ran 1.45x slower per graph than the graphs one by one on CPU.
+        In eval mode on CPU a batch runs in groups of whole graphs, side by side on
+        several threads (:mod:`gmnn.models.eval_groups`): the same outputs, up to rounding.
         """
         feat, pos, batch = self.features(data)
-        if not self.training and pos.shape[0] > EVAL_CHUNK_NODES and pos.is_cpu:
-            groups = _graph_groups(batch, EVAL_CHUNK_NODES)
+        if not self.training and pos.is_cpu:
+            groups = eval_groups.plan(batch)
             if len(groups) > 1:
-                return torch.cat([self.head(self.backbone(feat[a:b], pos[a:b], batch[a:b] - batch[a]))
-                                  for a, b in groups])
+                return torch.cat(eval_groups.run_groups(
+                    lambda a, b: self.head(self.backbone(feat[a:b], pos[a:b], batch[a:b] - batch[a])), groups))
         return self.head(self.backbone(feat, pos, batch))
 

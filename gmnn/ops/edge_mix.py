@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch.autograd.function import once_differentiable
 
-from gmnn.ops.knn_grid import _executor
+from gmnn.threads import thread_pool
 
 # reassoc/contract let LLVM vectorise the head loops; no nnan/ninf (the softmax starts at -inf)
 _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
@@ -161,7 +161,7 @@ def _run(kernel, ranges, args_of):
     if len(ranges) == 1:
         kernel(*args_of(*ranges[0]))
         return
-    jobs = [_executor(len(ranges)).submit(kernel, *args_of(a, b)) for a, b in ranges]
+    jobs = [thread_pool("kernels", len(ranges)).submit(kernel, *args_of(a, b)) for a, b in ranges]
     for j in jobs:
         j.result()
 

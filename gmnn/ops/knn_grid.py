@@ -29,14 +29,13 @@ composes with torch's OpenMP pool and with callers' own threads).
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
-from typing import Optional
 
 import numpy as np
 import torch
 
 import numba
+
+from gmnn.threads import thread_pool
 
 # Mean number of source points per cell: 2-3 measured best for k = 64 on 10000 event
 # points (benchmarks/ops_bench.py); fewer cells cost distance work, more cost cell visits.
@@ -281,19 +280,6 @@ def _layout(s: np.ndarray):
 
 
 _MARGIN = {np.dtype(np.float32): 1e-5, np.dtype(np.float64): 1e-12}
-_pool: Optional[ThreadPoolExecutor] = None
-_pool_size = 0
-
-
-def _executor(workers: int) -> ThreadPoolExecutor:
-    global _pool, _pool_size
-    if _pool is None or _pool_size != workers or getattr(_pool, "_pid", None) != os.getpid():
-        _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="gmnn-knn-grid")
-        _pool._pid = os.getpid()  # type: ignore[attr-defined]  (a forked child needs its own threads)
-        _pool_size = workers
-    return _pool
-
-
 def _first_guess(ext: np.ndarray, ns: int, kk: int) -> float:
     """Squared radius holding about kk points if they filled their box evenly (a start; any value is exact)."""
     live = ext[ext > 0]
@@ -324,7 +310,7 @@ def search(s: np.ndarray, q: np.ndarray, kk: int, k: int, offset: int, out: np.n
         _query_range(*args, 0, nq)
         return
     bounds = np.linspace(0, nq, workers + 1).astype(np.int64)
-    jobs = [_executor(workers).submit(_query_range, *args, int(a), int(b))
+    jobs = [thread_pool("kernels", workers).submit(_query_range, *args, int(a), int(b))
             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     for j in jobs:
         j.result()

@@ -29,7 +29,6 @@ import torch
 from torch.autograd.function import once_differentiable
 
 from gmnn.ops.edge_mix import _run
-from gmnn.ops.knn_grid import _executor  # noqa: F401  (the shared thread pool, via _run)
 
 # reassoc/contract let LLVM vectorise the channel loops; no nnan/ninf (masked slots score -inf)
 _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})

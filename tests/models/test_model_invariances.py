@@ -46,15 +46,15 @@ def test_a_batch_equals_each_graph_alone(cls):
 
 @pytest.mark.parametrize("cls", [GMNN, GTNN])
 def test_eval_batches_run_in_groups_of_whole_graphs_with_the_same_outputs(cls, monkeypatch):
-    import gmnn.models.segmentation as seg
+    from gmnn.models import eval_groups
 
     model = _eval_model(cls)
     graphs = [graph(n, seed=20 + i, dtype=torch.float64) for i, n in enumerate([120, 200, 80, 150])]
     data = Batch.from_data_list(graphs)
     with torch.no_grad():
         whole = model(data)
-        monkeypatch.setattr(seg, "EVAL_CHUNK_NODES", 250)  # groups: [120], [200], [80, 150]
-        assert seg._graph_groups(data.batch, 250) == [(0, 120), (120, 320), (320, 550)]
+        monkeypatch.setattr(eval_groups, "CHUNK_NODES", 250)  # groups: [120], [200], [80, 150]
+        assert eval_groups.graph_groups(data.batch, 250) == [(0, 120), (120, 320), (320, 550)]
         grouped = model(data)
     torch.testing.assert_close(grouped, whole, rtol=1e-9, atol=1e-10)
 

@@ -1,0 +1,30 @@
+"""Named thread pools, one per purpose and process.
+
+The compiled kernels (kNN, edge mixing, gather-sum backward) split a call over
+``torch.get_num_threads()`` threads of the ``"kernels"`` pool; eval-mode batches run
+their groups of graphs in the ``"eval"`` pool (:mod:`gmnn.models.eval_groups`). A forked
+child gets pools of its own: threads do not survive ``fork``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Dict, Tuple
+
+_pools: Dict[str, Tuple[ThreadPoolExecutor, int, int]] = {}  # name -> (pool, workers, pid)
+_lock = threading.Lock()
+
+
+def thread_pool(name: str, workers: int) -> ThreadPoolExecutor:
+    """The pool ``name`` with ``workers`` threads (a new one when the size or the process changed)."""
+    with _lock:
+        pool, size, pid = _pools.get(name, (None, 0, 0))
+        if pool is None or size != workers or pid != os.getpid():
+            pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"gmnn-{name}")
+            _pools[name] = (pool, workers, os.getpid())
+        return pool
+
+
+__all__ = ["thread_pool"]
