@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__.py)
 
 import torch
 

@@ -24,7 +24,6 @@ import traceback
 from typing import Callable, Dict, List, Optional
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-import gmnn  # noqa: E402,F401  (before torch: its OpenMP default, gmnn/__init__.py)
 
 import numpy as np
 import torch

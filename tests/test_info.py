@@ -38,11 +38,7 @@ def _spincount(code: str, **env) -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
-def test_importing_gmnn_first_sets_the_openmp_spin_default_and_leaves_a_users_choice():
-    from gmnn import SPINCOUNT_DEFAULT
-
-    assert _spincount("import gmnn") == SPINCOUNT_DEFAULT
+def test_importing_gmnn_leaves_the_openmp_settings_to_libgomp_and_the_user():
+    # a shorter spin (GOMP_SPINCOUNT=10000) set at import was 1.6-3x slower on some hours (docs/benchmarks.md)
+    assert _spincount("import gmnn") == "None"
     assert _spincount("import gmnn", GOMP_SPINCOUNT="5") == "5"
-    assert _spincount("import gmnn", OMP_WAIT_POLICY="passive") == "None"
-    # torch already loaded: libgomp has read its settings, so setting it now would only mislead
-    assert _spincount("import torch, gmnn") == "None"

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch.autograd.function import once_differentiable
 
-from gmnn.threads import thread_pool
+from gmnn.threads import run_ranges
 
 # reassoc/contract let LLVM vectorise the head loops; no nnan/ninf (the softmax starts at -inf)
 _NB = dict(nopython=True, nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"})
@@ -158,12 +158,7 @@ def _ranges(num_pairs: int, k: int, workers: int):
 
 
 def _run(kernel, ranges, args_of):
-    if len(ranges) == 1:
-        kernel(*args_of(*ranges[0]))
-        return
-    jobs = [thread_pool("kernels", len(ranges)).submit(kernel, *args_of(a, b)) for a, b in ranges]
-    for j in jobs:
-        j.result()
+    run_ranges(lambda a, b: kernel(*args_of(a, b)), ranges)
 
 
 class EdgeSoftmaxSum(torch.autograd.Function):

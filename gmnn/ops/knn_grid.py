@@ -35,7 +35,7 @@ import torch
 
 import numba
 
-from gmnn.threads import thread_pool
+from gmnn.threads import run_ranges
 
 # Mean number of source points per cell: 2-3 measured best for k = 64 on 10000 event
 # points (benchmarks/ops_bench.py); fewer cells cost distance work, more cost cell visits.
@@ -310,10 +310,8 @@ def search(s: np.ndarray, q: np.ndarray, kk: int, k: int, offset: int, out: np.n
         _query_range(*args, 0, nq)
         return
     bounds = np.linspace(0, nq, workers + 1).astype(np.int64)
-    jobs = [thread_pool("kernels", workers).submit(_query_range, *args, int(a), int(b))
-            for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    for j in jobs:
-        j.result()
+    run_ranges(lambda a, b: _query_range(*args, a, b),
+               [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a])
 
 
 __all__ = ["search", "POINTS_PER_CELL", "PARALLEL_WORK"]
