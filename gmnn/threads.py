@@ -2,9 +2,9 @@
 
 The compiled kernels (kNN, edge mixing, gather-sum backward) split a call over
 ``torch.get_num_threads()`` threads, the caller's and those of the ``"kernels"`` pool
-(:func:`run_ranges`); eval-mode batches run
-their groups of graphs in the ``"eval"`` pool (:mod:`gmnn.models.eval_groups`). A forked
-child gets pools of its own: threads do not survive ``fork``.
+(:func:`run_ranges`); eval-mode batches run their groups of graphs in the ``"eval"`` pool
+(:mod:`gmnn.models.eval_groups`). A forked child gets pools of its own: threads do not
+survive ``fork``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ def thread_pool(name: str, workers: int) -> ThreadPoolExecutor:
             pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"gmnn-{name}")
             _pools[name] = (pool, workers, os.getpid())
         return pool
-
 
 
 def run_ranges(fn: Callable[[int, int], None], ranges: Sequence[Tuple[int, int]], name: str = "kernels") -> None:

@@ -13,10 +13,11 @@ pieces of whole graphs and give the same outputs:
   operator over the threads and waits for all of them at its end, thousands of times
   per forward; a thread that the OS or the hypervisor has descheduled stalls each of
   those waits, while workers of their own graphs never wait for each other
-  (docs/benchmarks.md: on the 2-core VM, 1.2-3.7x the throughput of one pass on two
-  threads). Outputs are those of the graphs run one by one, up to the rounding that the
-  thread count changes. A single graph, a GPU batch or a forward under autocast runs as
-  before.
+  (docs/benchmarks.md, the 2-core VM: 1.2-3x the throughput of one pass on two threads
+  in hours when its vCPUs were scheduled apart, up to ~15 % less on a small batch when
+  they were not). Outputs are those of the graphs run one by one, up to the rounding that
+  the thread count changes. A single graph or a GPU batch runs in one pass; under autocast
+  the groups run one after another.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def run_groups(fn: Callable[[int, int], torch.Tensor], groups: List[Range]) -> L
 
     threads = torch.get_num_threads()
     try:
-        futures = [thread_pool("eval", w).submit(job, a, b) for a, b in groups]
+        futures = [thread_pool("eval", workers()).submit(job, a, b) for a, b in groups]
         wait(futures)
         return [f.result() for f in futures]
     finally:
