@@ -68,8 +68,7 @@ def plan(batch: torch.Tensor) -> List[Range]:
 def run_groups(fn: Callable[[int, int], torch.Tensor], groups: List[Range]) -> List[torch.Tensor]:
     """``fn(start, end)`` of every group, in order: side by side in :func:`workers` threads
     of one torch thread each (the caller's grad and inference modes), else one by one."""
-    w = min(workers(), len(groups))
-    if w < 2 or torch.is_autocast_enabled("cpu"):  # autocast is thread-local too
+    if workers() < 2 or len(groups) < 2 or torch.is_autocast_enabled("cpu"):  # autocast is thread-local too
         return [fn(a, b) for a, b in groups]
     grad, inference = torch.is_grad_enabled(), torch.is_inference_mode_enabled()
 
