@@ -4,6 +4,7 @@ that prints train and validation figures every few steps.
     python benchmarks/learning_probe.py --steps 120                          # the default run's config
     python benchmarks/learning_probe.py --steps 180 data=synthetic           # the 16-class task
     python benchmarks/learning_probe.py --steps 150 --lr 1e-2 data=synthetic data.subsample=uniform
+    python benchmarks/learning_probe.py --steps 500 data=synthetic object_loss.weight=1   # + the per-object term
 
 Positional arguments are Hydra overrides of conf/train.yaml, so the model, the data and
 the loss are exactly those of ``python train.py ...``. The optimiser is AdamW with a
@@ -102,6 +103,12 @@ def main(argv=None) -> None:
         ws = warm_start(model, args.init_from)
         print(f"init_from {args.init_from}: {len(ws['loaded'])} tensors loaded, afresh: {', '.join(ws['skipped'])}")
     num_classes = int(cfg.data.num_classes)
+    from omegaconf import OmegaConf
+
+    from gmnn.training.object_losses import build_object_loss
+
+    node = cfg.get("object_loss")  # object_loss.weight > 0: its term is added, as train.py does
+    object_criterion = build_object_loss(None if node is None else OmegaConf.to_container(node, resolve=True))
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / 20))
     train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()
@@ -115,7 +122,10 @@ def main(argv=None) -> None:
     model.train()
     while step < args.steps:
         for batch in train_loader:
-            loss = criterion(model(batch), batch.y)
+            logits = model(batch)
+            loss = criterion(logits, batch.y)
+            if object_criterion is not None:
+                loss = loss + object_criterion(logits, batch)
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -31,6 +31,7 @@ def environment_info() -> dict:
         import gmnn.models  # noqa: F401
         import gmnn.training.instance_losses  # noqa: F401
         import gmnn.training.losses  # noqa: F401
+        import gmnn.training.object_losses  # noqa: F401
         import gmnn.training.optim  # noqa: F401
     except Exception as exc:  # a broken model module must not hide the rest
         models_error: Optional[str] = f"{type(exc).__name__}: {exc}"
@@ -38,7 +39,7 @@ def environment_info() -> dict:
         models_error = None
     REGISTRIES = {**REGISTRIES, **MODEL_REGISTRIES,
                   **{r.kind: r for r in (training.OPTIMIZERS, training.SCHEDULERS, training.LOSSES,
-                                        training.INSTANCE_LOSSES)}}
+                                        training.INSTANCE_LOSSES, training.OBJECT_LOSSES)}}
     from importlib.metadata import PackageNotFoundError, version
 
     def _v(pkg: str) -> str:

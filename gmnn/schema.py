@@ -190,6 +190,8 @@ TRAIN: Dict[str, Spec] = {
     "instance_loss": optional(MAPPING), "instance_loss.weight": number(0), "instance_loss.name": optional(STR),
     "instance_loss.delta_v": optional(number(0, lo_open=True)), "instance_loss.delta_d": optional(number(0, lo_open=True)),
     "instance_loss.gamma": optional(number(0)),
+    "object_loss": optional(MAPPING), "object_loss.weight": number(0), "object_loss.name": optional(STR),
+    "object_loss.label_smoothing": optional(FRACTION),
     "metrics": MAPPING, "checkpoint": MAPPING, "metrics.boundary": BOOL, "metrics.boundary_px": number(0, lo_open=True), "metrics.boundary_close_px": number(0), "metrics.include_background": BOOL,
     "callbacks": MAPPING, "callbacks.*": MAPPING, "callbacks.*._target_": STR,
     "callbacks.*.dirpath": optional(STR), "callbacks.*.filename": STR, "callbacks.*.monitor": optional(STR),

@@ -33,7 +33,7 @@ def test_info_cli_json():
     data = json.loads(out.stdout)
     assert set(data["backends"]) == {"knn", "sampler", "inverse", "mixer", "scoring", "inter_set", "transition_down",
                                      "transition_up", "frame_encoder", "instance_head", "optimizer", "scheduler", "loss",
-                                     "instance_loss"}
+                                     "instance_loss", "object_loss"}
 
 
 def test_optional_require_names_the_package(monkeypatch):

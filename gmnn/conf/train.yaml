@@ -62,6 +62,12 @@ loss:
 instance_loss:
   weight: 1.0
   name: null
+# an object-level term for the classes (gmnn/training/object_losses.py, issue 28): each
+# ground-truth object's events pooled (mean logits) and classified, cross-entropy per object,
+# times weight, added to the loss; weight 0: off
+object_loss:
+  weight: 0.0
+  name: mean_logits
 metrics:
   boundary: false       # boundary analysis during validation (always on in the report)
   boundary_px: 2.0

@@ -27,6 +27,7 @@ from gmnn.metrics import BOUNDARY_CLOSE_PX, SegmentationMetrics, scalar_metrics
 from gmnn.plain import to_plain
 from gmnn.training.instance_losses import build_instance_loss
 from gmnn.training.losses import build_loss
+from gmnn.training.object_losses import build_object_loss
 from gmnn.training.optim import build_optimizer, build_scheduler, check_optimizer_config, check_scheduler_config
 
 CHECKPOINT_FORMAT = 1
@@ -96,6 +97,8 @@ class SegmentationModule(pl.LightningModule):
         loss: ``{name, **kwargs}`` (see :mod:`gmnn.training.losses`) or None (cross-entropy).
         instance_loss: ``{weight, name, **kwargs}`` of the model's instance head, if it has one
             (:mod:`gmnn.training.instance_losses`; None: weight 1, the head's own loss).
+        object_loss: ``{weight, name, **kwargs}``: a term per ground-truth object added to the loss
+            (:mod:`gmnn.training.object_losses`; None or weight 0: none).
         metrics: options of the validation metrics: ``boundary`` (bool), ``boundary_px``, ``boundary_close_px``,
             ``include_background``.
         variant: the model variant's name (for checks when loading); derived when None.
@@ -115,6 +118,7 @@ class SegmentationModule(pl.LightningModule):
         data: Optional[Mapping[str, Any]] = None,
         plugins: Optional[List[str]] = None,
         instance_loss: Optional[Mapping[str, Any]] = None,
+        object_loss: Optional[Mapping[str, Any]] = None,
     ):
         super().__init__()
         model = _primitive(model, "model")
@@ -136,6 +140,7 @@ class SegmentationModule(pl.LightningModule):
                 "data": _primitive(data, "data"),
                 "plugins": _primitive(list(plugins or []), "plugins"),
                 "instance_loss": _primitive(instance_loss, "instance_loss"),
+                "object_loss": _primitive(object_loss, "object_loss"),
             }
         )
         from hydra.utils import instantiate
@@ -149,6 +154,8 @@ class SegmentationModule(pl.LightningModule):
         self.criterion = build_loss(self.hparams.loss, self.hparams.num_classes)
         # None for a model without an instance head (the loss is then the semantic one alone)
         self.instance_criterion = build_instance_loss(self.model, self.hparams.get("instance_loss"))
+        # None unless object_loss.weight > 0 (older checkpoints have no such key)
+        self.object_criterion = build_object_loss(self.hparams.get("object_loss"))
         mopts = dict(self.hparams.metrics)
         unknown = sorted(set(mopts) - {"boundary", "boundary_px", "boundary_close_px", "include_background"})
         if unknown:
@@ -182,6 +189,11 @@ class SegmentationModule(pl.LightningModule):
             self.log(f"{stage}/instance_loss", inst, on_step=False, on_epoch=True, batch_size=n_graphs,
                      sync_dist=stage != "train")
             loss = loss + inst
+        if self.object_criterion is not None:
+            obj = self.object_criterion(logits, batch)
+            self.log(f"{stage}/object_loss", obj, on_step=False, on_epoch=True, batch_size=n_graphs,
+                     sync_dist=stage != "train")
+            loss = loss + obj
         # No collectives from logging while training: with DDP the progress bar (rank 0
         # only) would read a synced value that the other ranks never reduce -> deadlock.
         # The epoch's train/loss is therefore rank 0's mean; val/loss is reduced over ranks

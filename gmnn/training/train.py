@@ -307,6 +307,7 @@ def build_module(cfg: DictConfig):
         scheduler=c("scheduler"),
         loss=c("loss"),
         instance_loss=c("instance_loss"),
+        object_loss=c("object_loss"),
         metrics=c("metrics"),
         variant=model_variant(cfg),
         data=c("data"),

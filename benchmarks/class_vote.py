@@ -1,0 +1,89 @@
+"""How much of the 16-class mIoU a vote within object groups adds (issue 28, docs/training.md).
+
+    python benchmarks/class_vote.py outputs/<run>/checkpoints/best-*.ckpt
+    python benchmarks/class_vote.py CKPT --splits val test_known --max-windows 64
+
+Per checkpoint and split (the data config stored in the checkpoint): mIoU, Acc and the
+per-class IoU of the per-event argmax, then of the same events after a vote: every event
+predicted as an object takes the class of the summed class probabilities of its group
+(events predicted as background keep it). Groups: the model's instances (its instance head,
+or the pixel components of its object events without one), and, as an upper bound of what
+a vote could give, the ground-truth instances (the oracle grouping). A vote that helps with
+the model's own groups is what an inference-time majority vote would gain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def vote(prob: torch.Tensor, pred: torch.Tensor, groups: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
+    """``pred`` with every object event (pred > 0, group id > 0) given the argmax over classes >= 1
+    of its group's summed probabilities; a group is the pair (graph, id)."""
+    obj = (pred > 0) & (groups > 0)
+    if not bool(obj.any()):
+        return pred.clone()
+    key = batch[obj].long() * (int(groups.max()) + 1) + groups[obj].long()
+    _, idx = torch.unique(key, return_inverse=True)
+    sums = prob.new_zeros(int(idx.max()) + 1, prob.shape[1]).index_add_(0, idx, prob[obj])
+    out = pred.clone()
+    out[obj] = sums[:, 1:].argmax(1)[idx] + 1
+    return out
+
+
+@torch.inference_mode()
+def score_split(model, ds, num_classes: int, max_windows=None):
+    from torch_geometric.data import Batch
+
+    from gmnn.evaluation.panoptic_eval import instance_ids, model_outputs
+    from gmnn.metrics import SegmentationMetrics
+
+    ms = {k: SegmentationMetrics(num_classes, sync_on_compute=False) for k in ("argmax", "vote_model", "vote_truth")}
+    n = len(ds) if max_windows is None else min(len(ds), max_windows)
+    for i in range(n):
+        b = Batch.from_data_list([ds[i]])
+        logits, raw = model_outputs(model, b)
+        prob, pred = logits.softmax(1), logits.argmax(1)
+        ms["argmax"].update(pred, b.y, b.batch)
+        ms["vote_model"].update(vote(prob, pred, instance_ids(model, b, pred, raw), b.batch), b.y, b.batch)
+        ms["vote_truth"].update(vote(prob, pred, b.instance, b.batch), b.y, b.batch)
+    return {k: m.compute() for k, m in ms.items()}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("ckpt", nargs="+")
+    ap.add_argument("--splits", nargs="*", default=["val", "test_known"])
+    ap.add_argument("--max-windows", type=int, default=None)
+    args = ap.parse_args(argv)
+
+    from gmnn.evaluation.evaluate import build_datamodule
+    from gmnn.metrics import scalar_metrics
+    from gmnn.training.checkpoint import load_model
+
+    for path in args.ckpt:
+        model, info = load_model(path, map_location="cpu")
+        model.eval()
+        dm = build_datamodule(info["data_config"], stored_in=Path(path))
+        dm.setup("test")
+        num_classes = int(model.num_classes)
+        print(f"== {path}")
+        for split in args.splits:
+            ds = dm.dataset(split)
+            if not len(ds):
+                continue
+            for k, r in score_split(model, ds, num_classes, args.max_windows).items():
+                s = scalar_metrics(r)
+                per = " ".join("  -  " if v != v else f"{100 * v:5.1f}" for v in r["iou"].tolist())
+                print(f"{split:10s} {k:10s} mIoU {s['miou']:.1%} Acc {s['acc']:.1%} OA {s['oa']:.1%} | IoU {per}",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()

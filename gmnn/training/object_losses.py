@@ -1,0 +1,85 @@
+"""Object-level losses for the classes (issue 28), registered in
+:data:`gmnn.training.registries.OBJECT_LOSSES` and chosen by the top-level ``object_loss:``
+node of conf/train.yaml.
+
+The per-event cross-entropy weighs an object by its events and asks every event for the
+class on its own. These losses add one term per ground-truth object instead: the object's
+events are pooled and the pool is classified, so every object counts once and its events
+are pushed towards one answer together. Each is ``fn(logits, target, instance, batch,
+**args) -> scalar``; an object is a pair (graph, instance id > 0) whose class is the most
+frequent label >= 1 among its events (background, void and crowd events take no part).
+The training module adds ``object_loss.weight`` times it to the semantic loss; weight 0
+(the default) builds nothing.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from gmnn.training.registries import OBJECT_LOSSES
+
+
+def object_index(target: Tensor, instance: Tensor, batch: Tensor) -> tuple:
+    """(mask of the events that belong to an object, index 0..K-1 of their object, the class of
+    each of the K objects: the most frequent label >= 1 among its events)."""
+    has = (instance > 0) & (target > 0)
+    span = int(instance.max()) + 1 if instance.numel() else 1
+    key = batch[has].long() * span + instance[has].long()
+    _, idx = torch.unique(key, return_inverse=True)
+    k = int(idx.max()) + 1 if idx.numel() else 0
+    votes = torch.zeros(k, int(target.max()) + 1 if target.numel() else 1, device=target.device)
+    votes.index_put_((idx, target[has].long()), torch.ones_like(idx, dtype=votes.dtype), accumulate=True)
+    return has, idx, votes.argmax(dim=1)
+
+
+@OBJECT_LOSSES.register("mean_logits")
+def mean_logits(logits: Tensor, target: Tensor, instance: Tensor, batch: Tensor, label_smoothing: float = 0.0) -> Tensor:
+    """Cross-entropy of each object's mean logit vector against its class, averaged over the
+    objects. The head's last layer is linear, so this is its hidden features pooled per object
+    and classified by that same layer: the pool is what per-event inference sees on average."""
+    has, idx, cls = object_index(target, instance, batch)
+    if not bool(has.any()):
+        return logits.sum() * 0.0
+    k = cls.numel()
+    z = logits[has].float()
+    pooled = z.new_zeros(k, z.shape[1]).index_add_(0, idx, z)
+    pooled = pooled / torch.bincount(idx, minlength=k).clamp(min=1).to(z)[:, None]
+    return F.cross_entropy(pooled, cls, label_smoothing=float(label_smoothing))
+
+
+class ObjectLoss(torch.nn.Module):
+    """``weight`` x the OBJECT_LOSSES entry ``name`` over a batch's objects."""
+
+    def __init__(self, weight: float = 0.0, name: str = "mean_logits", **options: Any):
+        super().__init__()
+        if not float(weight) >= 0:
+            raise ValueError(f"object_loss.weight: expected >= 0, got {weight!r}")
+        self.weight, self.name = float(weight), str(name)
+        self.fn = OBJECT_LOSSES.get(self.name)
+        self.options = {k: v for k, v in options.items() if v is not None}
+        OBJECT_LOSSES.check_arguments(self.name, self.options, "object_loss",
+                                      skip=("logits", "target", "instance", "batch"))
+
+    def forward(self, logits: Tensor, data) -> Tensor:
+        instance = getattr(data, "instance", None)
+        if instance is None:
+            raise ValueError("object_loss: the batch has no 'instance' ids (data.instance) to pool the objects by")
+        batch = data.batch if getattr(data, "batch", None) is not None else torch.zeros_like(instance)
+        return self.weight * self.fn(logits, data.y, instance, batch, **self.options)
+
+
+def build_object_loss(cfg: Optional[Mapping[str, Any]]) -> Optional[ObjectLoss]:
+    """The object loss of the ``object_loss`` node; None when it is absent or its weight is 0."""
+    cfg = dict(cfg or {})
+    if float(cfg.get("weight") or 0.0) == 0.0:  # a negative weight reaches ObjectLoss, which refuses it
+        return None
+    if cfg.get("name") is None:
+        cfg.pop("name", None)
+    return ObjectLoss(**cfg)
+
+
+__all__ = ["mean_logits", "ObjectLoss", "build_object_loss", "object_index", "OBJECT_LOSSES"]
