@@ -8,7 +8,8 @@ per-class IoU of the per-event argmax, then of the same events after a vote: eve
 predicted as an object takes the class of the summed class probabilities of its group
 (events predicted as background keep it). Groups: the model's instances (its instance head,
 or the pixel components of its object events without one), and, as an upper bound of what
-a vote could give, the ground-truth instances (the oracle grouping). A vote that helps with
+a vote could give, the ground-truth instances (the oracle grouping); last the all-background
+reference (every event background). A vote that helps with
 the model's own groups is what an inference-time majority vote would gain.
 """
 
@@ -44,7 +45,7 @@ def score_split(model, ds, num_classes: int, max_windows=None):
     from gmnn.evaluation.panoptic_eval import instance_ids, model_outputs
     from gmnn.metrics import SegmentationMetrics
 
-    ms = {k: SegmentationMetrics(num_classes, sync_on_compute=False) for k in ("argmax", "vote_model", "vote_truth")}
+    ms = {k: SegmentationMetrics(num_classes, sync_on_compute=False) for k in ("argmax", "vote_model", "vote_truth", "all_background")}
     n = len(ds) if max_windows is None else min(len(ds), max_windows)
     for i in range(n):
         b = Batch.from_data_list([ds[i]])
@@ -53,6 +54,7 @@ def score_split(model, ds, num_classes: int, max_windows=None):
         ms["argmax"].update(pred, b.y, b.batch)
         ms["vote_model"].update(vote(prob, pred, instance_ids(model, b, pred, raw), b.batch), b.y, b.batch)
         ms["vote_truth"].update(vote(prob, pred, b.instance, b.batch), b.y, b.batch)
+        ms["all_background"].update(torch.zeros_like(pred), b.y, b.batch)
     return {k: m.compute() for k, m in ms.items()}
 
 
