@@ -3,6 +3,8 @@ across the consecutive windows of the synthetic test streams (docs/models.md, "I
 
     python benchmarks/instance_heads.py outputs/i29/offsets/checkpoints/best-*.ckpt --radius 0.01 0.02 0.04
     python benchmarks/instance_heads.py CKPT_A CKPT_B          # each at its own radius
+    python benchmarks/instance_heads.py CKPT --radius 0.0175 --min-size 60 --track-radius 0.0175 \
+        --data root=$GMNN_DATA/synthetic cache_dir=$GMNN_CACHE   # a checkpoint trained elsewhere
 
 Per checkpoint and split (val, known, unknown; the data config stored in the checkpoint):
 PQ and PQ_th (objects only) of the model's instances at each ``--radius`` (a model with an
@@ -84,7 +86,16 @@ def main(argv=None) -> None:
     ap.add_argument("--radius", type=float, nargs="*", default=[], help="grouping radii to score (instance heads)")
     ap.add_argument("--min-size", type=int, default=None, help="the grouping's min_size (default: the model's)")
     ap.add_argument("--track-radius", type=float, default=None, help="radius for the id switches (default: the model's)")
+    ap.add_argument("--data", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="override keys of the checkpoint's data config (its stored root and cache_dir are relative "
+                         "to where it was trained)")
     args = ap.parse_args(argv)
+    overrides = {}
+    for item in args.data:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--data: expected KEY=VALUE, got {item!r}")
+        overrides[key] = value
 
     from gmnn.evaluation.evaluate import build_datamodule
     from gmnn.training.checkpoint import load_model
@@ -93,7 +104,10 @@ def main(argv=None) -> None:
     for path in args.ckpt:
         model, info = load_model(path, map_location="cpu")
         model.eval()
-        dm = build_datamodule(info["data_config"], stored_in=Path(path))
+        unknown = sorted(set(overrides) - set(info["data_config"]))
+        if unknown:
+            raise SystemExit(f"--data: {path} has no data key {unknown[0]!r} (it has {', '.join(sorted(info['data_config']))})")
+        dm = build_datamodule({**info["data_config"], **overrides}, stored_in=Path(path))
         dm.setup("test")
         head = getattr(model, "instance_head", None)
         own = None if head is None else head.radius

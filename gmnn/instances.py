@@ -122,9 +122,11 @@ class IdTracker:
     that overlap is at least ``min_overlap`` of the segment's events; the others get new
     ids. The overlap counts a segment's events on cells of ``cell_px`` x ``cell_px`` pixels
     that the other segment's events held: events are sparse, and the same pixel rarely
-    fires in two windows. Ids start at 1 and are never reused; 0 stays 0 (no instance)."""
+    fires in two windows. Ids start at 1 and are never reused; 0 stays 0 (no instance).
+    ``cell_px`` 8 (rather than 4) cut the id switches on the default task's val streams of 3 seeds
+    from 6 to 4 and on the test streams from 26 to 10 (docs/models.md, "Instance heads")."""
 
-    def __init__(self, min_overlap: float = 0.2, cell_px: int = 4):
+    def __init__(self, min_overlap: float = 0.2, cell_px: int = 8):
         if not 0 < float(min_overlap) <= 1:
             raise ValueError(f"min_overlap: expected a fraction in (0, 1], got {min_overlap!r}")
         if isinstance(cell_px, bool) or int(cell_px) != cell_px or cell_px < 1:

@@ -139,18 +139,22 @@ def _summary(result: Dict[str, Any]) -> Dict[str, Any]:
     return s
 
 
-def _sample(batch, g: int, pred: torch.Tensor) -> Dict[str, Any]:
+def _sample(batch, g: int, pred: torch.Tensor, ids: Optional[torch.Tensor] = None) -> Dict[str, Any]:
     lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
     pix = getattr(batch, "pix", None)
     xy = pix[lo:hi].cpu().numpy() if pix is not None else batch.pos[lo:hi, :2].cpu().numpy()
     cond = getattr(batch, "condition", None)
-    return {
+    out = {
         "xy": xy,
         "is_pixels": pix is not None,
         "y": batch.y[lo:hi].cpu().numpy(),
         "pred": pred[lo:hi].cpu().numpy(),
         "title": str(cond[g]) if isinstance(cond, (list, tuple)) else "",
     }
+    if ids is not None:  # the report's pictures colour instances too
+        out["instance"] = batch.instance[lo:hi].cpu().numpy()
+        out["pred_instance"] = ids[lo:hi].cpu().numpy()
+    return out
 
 
 @torch.inference_mode()
@@ -189,8 +193,7 @@ def evaluate_split(model, loader, num_classes: int, device, boundary_px: float =
         overall.update(pred, y, b, pix)
         if panoptic is None and getattr(batch, "instance", None) is not None:
             panoptic = SplitPanoptic(num_classes, matching != "none", getattr(model, "instance_head", None) is not None)
-        if panoptic is not None:
-            panoptic.update(model, batch, pred, raw, b)
+        ids = panoptic.update(model, batch, pred, raw, b) if panoptic is not None else None
         if unmatched is not None:
             unmatched.update(pred, y, b)
         conds = graph_conditions(batch)
@@ -209,7 +212,7 @@ def evaluate_split(model, loader, num_classes: int, device, boundary_px: float =
                 # most object classes, then most object events, then earliest
                 key = (int(torch.unique(yg[yg > 0]).numel()), int((yg > 0).sum()), -(n_graphs + g))
                 if len(samples) < num_samples or key > samples[-1][0]:
-                    samples.append((key, _sample(batch, g, pred)))
+                    samples.append((key, _sample(batch, g, pred, ids)))
                     samples.sort(key=lambda s: s[0], reverse=True)
                     del samples[num_samples:]
         n_graphs += int(getattr(batch, "num_graphs", 1))

@@ -52,11 +52,14 @@ class SplitPanoptic:
         self.components = (PanopticQuality(num_classes, class_agnostic=self.class_agnostic, sync_on_compute=False)
                            if with_components else None)
 
-    def update(self, model, batch, pred: torch.Tensor, raw, b: torch.Tensor) -> None:
+    def update(self, model, batch, pred: torch.Tensor, raw, b: torch.Tensor) -> torch.Tensor:
+        """Score one batch; returns the model's instance ids (for the report's pictures)."""
         y, inst = batch.y.cpu(), batch.instance.cpu()
-        self.model.update(pred, instance_ids(model, batch, pred, raw), y, inst, b)
+        ids = instance_ids(model, batch, pred, raw)
+        self.model.update(pred, ids, y, inst, b)
         if self.components is not None:
             self.components.update(pred, component_ids(batch, pred), y, inst, b)
+        return ids
 
     def summary(self) -> Dict[str, Any]:
         out = {"model": _summary(self.model.compute(), self.class_agnostic)}

@@ -4,7 +4,9 @@
   group of bars per run;
 * ``confusion_<run>_<split>.png``  row-normalised confusion matrix (rows = truth);
 * ``windows_<run>.png``  a few windows: events at their pixels coloured by ground truth
-  (left) and by prediction (right); grey = unlabelled.
+  (left) and by prediction (right); grey = unlabelled; where the windows carry instance
+  ids, two more columns coloured by true and predicted instance (one colour per id,
+  :func:`gmnn.viz.colors.instance_colors`; grey = no instance).
 """
 
 from __future__ import annotations
@@ -120,14 +122,22 @@ def plot_windows(run, path: Path):
     if not run.samples:
         return None
     plt = _plt()
+    from gmnn.viz.colors import instance_colors
+
     n = len(run.samples)
-    fig, axes = plt.subplots(n, 2, figsize=(9, 3.4 * n), squeeze=False, constrained_layout=True)
+    cols = [("y", "ground truth"), ("pred", "prediction")]
+    if all("pred_instance" in s for s in run.samples):
+        cols += [("instance", "true instances"), ("pred_instance", "predicted instances")]
+    fig, axes = plt.subplots(n, len(cols), figsize=(4.5 * len(cols), 3.4 * n), squeeze=False, constrained_layout=True)
     for i, s in enumerate(run.samples):
-        for j, (key, what) in enumerate((("y", "ground truth"), ("pred", "prediction"))):
+        for j, (key, what) in enumerate(cols):
             ax = axes[i, j]
             xy, lab = s["xy"], np.asarray(s[key])
             size = np.where(lab > 0, 3.0, 0.8)  # objects drawn larger than background
-            ax.scatter(xy[:, 0], xy[:, 1], c=_colours(lab, run.num_classes), s=size, linewidths=0)
+            colours = _colours(lab, run.num_classes) if key in ("y", "pred") else instance_colors(lab)
+            if key not in ("y", "pred"):
+                what = f"{what} ({np.unique(lab[lab > 0]).size})"
+            ax.scatter(xy[:, 0], xy[:, 1], c=colours, s=size, linewidths=0)
             ax.set_aspect("equal")
             if s["is_pixels"]:
                 ax.invert_yaxis()  # image rows grow downwards

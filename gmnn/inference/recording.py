@@ -63,7 +63,8 @@ class _EventFifo:
 
 class _PlotSample:
     """What the pictures need, kept within bounds during the pass: every event (with its
-    prediction) of one chosen window, and every ``step``-th event of the whole stream."""
+    predicted class and instance id, -1 where the prediction has none) of one chosen window,
+    and every ``step``-th event of the whole stream."""
 
     def __init__(self, window: Optional[tuple], num_events: int, max_points: int):
         self.window = window  # (index, start_us, end_us) or None
@@ -73,22 +74,26 @@ class _PlotSample:
         self.offset = 0
 
     def add(self, ev: np.ndarray, pred: Prediction):
+        inst = np.full(len(pred), -1, np.int32) if pred.instances is None else pred.instances
         if self.window is not None:
             _, lo, hi = self.window
             sel = (ev["t"] >= lo) & (ev["t"] < hi)
             if sel.any():
-                self.win_parts.append((ev[sel], pred.labels[sel]))
+                self.win_parts.append((ev[sel], pred.labels[sel], inst[sel]))
         first = (-self.offset) % self.step
         idx = np.arange(first, ev.shape[0], self.step)
         if idx.size:
-            self.all_parts.append((ev[idx], pred.labels[idx]))
+            self.all_parts.append((ev[idx], pred.labels[idx], inst[idx]))
         self.offset += ev.shape[0]
 
     @staticmethod
     def _join(parts):
+        """(events, labels, instance ids or None where the prediction had none)."""
         if not parts:
-            return np.zeros(0, EVENT_DTYPE), np.zeros(0, np.int16)
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+            return np.zeros(0, EVENT_DTYPE), np.zeros(0, np.int16), None
+        inst = np.concatenate([p[2] for p in parts])
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                None if (inst < 0).any() else inst)
 
 
 def plots_dir_for(output: Path) -> Path:
@@ -185,17 +190,21 @@ def _draw(sample: _PlotSample, segmenter, sensor_size, folder: Path, overwrite: 
     k, lo, hi = sample.window
     names, nc = segmenter.class_names, segmenter.num_classes
     files = []
-    ev, lab = sample._join(sample.win_parts)
+    ev, lab, inst = sample._join(sample.win_parts)
     if ev.shape[0]:
         files.append(plot_window(ev, lab, None, sensor_size, folder / f"window_{k:05d}.png", num_classes=nc,
                                  class_names=names, title=f"window {k} ({lo / 1000:.0f}-{hi / 1000:.0f} ms)",
-                                 overwrite=overwrite))
+                                 overwrite=overwrite, instances=inst))
         files.append(html_3d(ev, lab, sensor_size, folder / f"window_{k:05d}_3d.html", num_classes=nc,
-                             class_names=names, title=f"window {k}: events by predicted class", overwrite=overwrite))
-    ev_all, lab_all = sample._join(sample.all_parts)
+                             class_names=names, title=f"window {k}: events by predicted class", overwrite=overwrite,
+                             instances=inst))
+    ev_all, lab_all, inst_all = sample._join(sample.all_parts)
     if ev_all.shape[0]:
         files.append(animate(ev_all, lab_all, sensor_size, folder / "stream.gif", num_frames=frames, num_classes=nc,
                              class_names=names, title="predicted", overwrite=overwrite))
+        if inst_all is not None:  # the stream's stable ids: an object keeps its colour from frame to frame
+            files.append(animate(ev_all, lab_all, sensor_size, folder / "stream_instances.gif", num_frames=frames,
+                                 title="predicted instances", overwrite=overwrite, instances=inst_all))
     return [str(f) for f in files]
 
 

@@ -67,8 +67,9 @@ class OffsetHead(InstanceHead):
 
     loss = "offset_l1"
 
-    # radius 0.03 (~10 px) and min_size 30 scored best on the default task's val split (docs/models.md)
-    def __init__(self, in_channels: int, hidden=None, norm: str = "batch", radius: float = 0.03, min_size: int = 30):
+    # radius 0.0175 (~6 px in x) and min_size 60 scored best on the default task's val split over
+    # 3 seeds' checkpoints (docs/models.md; version 1's data had picked 0.03 and 30)
+    def __init__(self, in_channels: int, hidden=None, norm: str = "batch", radius: float = 0.0175, min_size: int = 60):
         super().__init__(in_channels, 2, hidden, norm, radius, min_size)
 
     def points(self, out: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:

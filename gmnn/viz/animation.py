@@ -1,5 +1,6 @@
 """A GIF of the stream over time: each frame shows the events of a time slice in x–y,
-coloured by class (matplotlib's FuncAnimation + PillowWriter)."""
+coloured by class, or by instance id with ``instances`` (matplotlib's FuncAnimation +
+PillowWriter)."""
 
 from __future__ import annotations
 
@@ -9,15 +10,17 @@ from typing import Mapping, Optional
 import numpy as np
 
 from gmnn.data.events import UNLABELLED
-from gmnn.viz.colors import label_colors, legend_entries
+from gmnn.viz.colors import instance_colors, label_colors, legend_entries
 from gmnn.viz.images import prepare, subsample_index
 
 
 def animate(events, labels=None, sensor_size=None, path="stream.gif", *, num_frames: int = 40,
             frame_us: Optional[int] = None, fps: int = 10, num_classes: Optional[int] = None,
             class_names: Optional[Mapping[int, str]] = None, max_points_per_frame: int = 20_000,
-            point_size: float = 3.0, dpi: int = 80, title: str = "", overwrite: bool = True) -> Path:
-    """Write a GIF of ``events`` coloured by ``labels`` (default: the events' own labels).
+            point_size: float = 3.0, dpi: int = 80, title: str = "", overwrite: bool = True, instances=None) -> Path:
+    """Write a GIF of ``events`` coloured by ``labels`` (default: the events' own labels),
+    or by ``instances`` (one instance id per event; one colour per id, the same as in the
+    other pictures, so an id kept across windows keeps its colour from frame to frame).
 
     The stream's time span is cut into ``num_frames`` steps; frame ``i`` shows the events
     in ``[t_i, t_i + frame_us)`` (``frame_us`` defaults to the step, so every event appears
@@ -43,6 +46,10 @@ def animate(events, labels=None, sensor_size=None, path="stream.gif", *, num_fra
         lab = np.full(ev.shape[0], UNLABELLED, np.int64)
     if ev.shape[0] == 0:
         raise ValueError("events: nothing to animate (no events)")
+    if instances is not None:
+        lab = np.asarray(instances).astype(np.int64, copy=False)
+        if lab.shape != (ev.shape[0],):
+            raise ValueError(f"instances: expected one id per event ({ev.shape[0]}), got shape {lab.shape}")
     t = ev["t"].astype(np.int64)
     t_lo, t_hi = int(t[0]), int(t[-1]) + 1
     step = max(1, -(-(t_hi - t_lo) // int(num_frames)))
@@ -61,8 +68,9 @@ def animate(events, labels=None, sensor_size=None, path="stream.gif", *, num_fra
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7)
     scat = ax.scatter([], [], s=point_size, marker="o", linewidths=0)
-    handles = [Line2D([], [], marker="o", linestyle="", markersize=5, markerfacecolor=rgb, markeredgewidth=0, label=text)
-               for text, rgb in legend_entries(lab, class_names, nc)]
+    handles = [] if instances is not None else [
+        Line2D([], [], marker="o", linestyle="", markersize=5, markerfacecolor=rgb, markeredgewidth=0, label=text)
+        for text, rgb in legend_entries(lab, class_names, nc)]
     if handles:
         fig.legend(handles=handles, loc="outside lower center", ncol=min(5, len(handles)), fontsize=6, frameon=False)
 
@@ -71,7 +79,7 @@ def animate(events, labels=None, sensor_size=None, path="stream.gif", *, num_fra
         sel = a + subsample_index(b - a, max_points_per_frame)
         order = sel[np.argsort(lab[sel] > 0, kind="stable")]  # objects on top of background
         scat.set_offsets(np.stack([ev["x"][order], ev["y"][order]], axis=1).astype(np.float64).reshape(-1, 2))
-        scat.set_facecolors(label_colors(lab[order], nc))
+        scat.set_facecolors(label_colors(lab[order], nc) if instances is None else instance_colors(lab[order]))
         ax.set_title(f"{title + ': ' if title else ''}t = {(starts[i] - t_lo) / 1000:.1f} ms, {b - a} events",
                      fontsize=8)
         return (scat,)

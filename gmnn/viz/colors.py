@@ -4,6 +4,12 @@ Class 0 (background) is light grey so that objects stand out; unlabelled events 
 are a darker grey; object classes take distinct, saturated colours (matplotlib's
 tab10 then the saturated half of tab20, without its greys), the same colour for the
 same id in every picture.
+
+Instances (:func:`instance_colors`) take a colour from their id alone (golden-ratio hues
+over three saturation/brightness steps), so an id that stays the same across the windows of
+a stream (:class:`gmnn.instances.IdTracker`) keeps its colour in every picture, and
+consecutive ids differ clearly; id 0 (no instance: background, unassigned) is the
+background grey.
 """
 
 from __future__ import annotations
@@ -43,6 +49,40 @@ def label_colors(labels, num_classes: int) -> np.ndarray:
     neg = lab < 0
     out[neg] = UNLABELLED_RGB
     out[~neg] = pal[lab[~neg]]
+    return out
+
+
+_GOLDEN = 0.6180339887498949
+# (saturation, value) steps: neighbouring ids differ in hue by 0.382 turns and in this step
+_INSTANCE_SV = ((0.85, 0.90), (0.65, 0.70), (1.00, 0.55))
+
+
+def instance_rgb(instance_id: int) -> Tuple[float, float, float]:
+    """The colour of instance ``instance_id`` (>= 1), from the id alone: the same in every
+    picture and every window of a stream."""
+    import colorsys
+
+    k = int(instance_id)
+    if k < 1:
+        raise ValueError(f"instance_id: expected an id >= 1 (0 = no instance), got {instance_id!r}")
+    s, v = _INSTANCE_SV[(k - 1) % len(_INSTANCE_SV)]
+    return colorsys.hsv_to_rgb(((k - 1) * _GOLDEN) % 1.0, s, v)
+
+
+def instance_colors(ids) -> np.ndarray:
+    """RGB [n, 3] for instance ids ``ids``: :func:`instance_rgb` per id >= 1, the background
+    grey for 0 (no instance) and the unlabelled grey for negative ids."""
+    ids = np.asarray(ids, dtype=np.int64).ravel()
+    out = np.empty((ids.shape[0], 3), dtype=np.float64)
+    out[ids == 0] = BACKGROUND_RGB
+    out[ids < 0] = UNLABELLED_RGB
+    uniq, inv = np.unique(ids, return_inverse=True)
+    pos = uniq > 0
+    if pos.any():
+        table = np.zeros((uniq.size, 3))
+        table[pos] = [instance_rgb(k) for k in uniq[pos]]
+        sel = ids > 0
+        out[sel] = table[inv.reshape(-1)[sel]]
     return out
 
 
@@ -91,4 +131,4 @@ def to_hex(rgb) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
-__all__ = ["palette", "label_colors", "class_names", "legend_entries", "to_hex", "BACKGROUND_RGB", "UNLABELLED_RGB"]
+__all__ = ["palette", "label_colors", "instance_rgb", "instance_colors", "class_names", "legend_entries", "to_hex", "BACKGROUND_RGB", "UNLABELLED_RGB"]

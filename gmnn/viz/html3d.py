@@ -2,7 +2,9 @@
 
 No network and no libraries: the data are embedded as JSON and a small inline script
 draws them on a 2-D canvas (orthographic projection, drag to rotate, wheel to zoom,
-per-class toggles, predicted/true colouring). At most ``max_points`` events are
+per-class or per-instance toggles, colouring by predicted or true class or, where instance
+ids are given, by predicted or true instance: one colour per id,
+:func:`gmnn.viz.colors.instance_rgb`). At most ``max_points`` events are
 embedded (an even, seeded random subsample, kept in time order).
 """
 
@@ -16,8 +18,8 @@ from typing import Mapping, Optional
 import numpy as np
 
 from gmnn.data.events import UNLABELLED
-from gmnn.viz.colors import palette, to_hex, UNLABELLED_RGB
-from gmnn.viz.images import prepare
+from gmnn.viz.colors import BACKGROUND_RGB, instance_rgb, palette, to_hex, UNLABELLED_RGB
+from gmnn.viz.images import prepare, prepare_instances
 
 T_STEPS = 4095  # timestamps are embedded as integers 0..T_STEPS over the shown span
 
@@ -36,6 +38,8 @@ canvas {{ cursor: grab; }}
 <div id="bar"><b>{title}</b> &mdash; <span id="info"></span><br>
 <label><input type="radio" name="mode" value="pred" checked> predicted</label>
 <label id="truthbox"><input type="radio" name="mode" value="truth"> ground truth</label>
+<label id="pinstbox"><input type="radio" name="mode" value="pinst"> predicted instances</label>
+<label id="tinstbox"><input type="radio" name="mode" value="tinst"> true instances</label>
 &nbsp; point size <input id="size" type="range" min="1" max="6" value="2">
 &nbsp; <button id="reset">reset view</button> &nbsp; drag: rotate, wheel: zoom</div>
 <div id="wrap"><canvas id="cv" width="900" height="650"></canvas><div id="legend"></div></div>
@@ -57,29 +61,39 @@ _SCRIPT = r"""
     Y[i] = (D.y[i] / D.h - 0.5) * 2 * D.h / s;
     Z[i] = (D.t[i] / D.tsteps - 0.5) * 2;
   }
-  var hasTruth = D.truth !== null, mode = "pred", hidden = {};
-  if (!hasTruth) { document.getElementById("truthbox").style.display = "none"; }
+  var LAB = { pred: D.pred, truth: D.truth, pinst: D.pred_inst, tinst: D.truth_inst }, mode = "pred", hidden = {};
+  ["truth", "pinst", "tinst"].forEach(function (m) {
+    if (LAB[m] === null) { document.getElementById(m + "box").style.display = "none"; }
+  });
+  function isInst() { return mode === "pinst" || mode === "tinst"; }
+  function key(c) { return (isInst() ? "i" : "c") + c; }  // classes and instances toggle apart
   document.getElementById("info").textContent = n + " of " + D.n_total + " events shown, " +
       D.w + " x " + D.h + " px, " + (D.span_us / 1000).toFixed(1) + " ms";
   var yaw = -0.6, pitch = 0.35, zoom = 1.0, size = 2, dirty = true;
-  function groups(lab) {  // indices per class, background (0) and unlabelled first so objects draw on top
+  function groups(lab) {  // indices per class or id, background / no instance (0) and unlabelled first, objects on top
     var g = {};
+    if (lab === null) { return []; }
     for (var i = 0; i < n; i++) { var c = lab[i]; (g[c] = g[c] || []).push(i); }
     var keys = Object.keys(g).map(Number).sort(function (a, b) { return (a > 0) - (b > 0) || a - b; });
     return keys.map(function (k) { return [k, g[k]]; });
   }
-  var G = { pred: groups(D.pred), truth: hasTruth ? groups(D.truth) : [] };
-  function colour(c) { return D.colors[String(c)] || D.unlabelled; }
-  function name(c) { return c < 0 ? "unlabelled" : (D.names[String(c)] || ("class " + c)); }
+  var G = {};
+  Object.keys(LAB).forEach(function (m) { G[m] = groups(LAB[m]); });
+  function colour(c) { return (isInst() ? D.inst_colors : D.colors)[String(c)] || D.unlabelled; }
+  function name(c) {
+    if (isInst()) { return c < 0 ? "unlabelled" : (c === 0 ? "no instance" : "instance " + c); }
+    return c < 0 ? "unlabelled" : (D.names[String(c)] || ("class " + c));
+  }
   function legend() {
     var el = document.getElementById("legend"); el.innerHTML = "";
     G[mode].forEach(function (kv) {
       var c = kv[0], lab = document.createElement("label"), box = document.createElement("input");
-      box.type = "checkbox"; box.checked = !hidden[c];
-      box.onchange = function () { hidden[c] = !box.checked; dirty = true; };
+      box.type = "checkbox"; box.checked = !hidden[key(c)];
+      box.onchange = function () { hidden[key(c)] = !box.checked; dirty = true; };
       var sw = document.createElement("span"); sw.className = "sw"; sw.style.background = colour(c);
       lab.appendChild(box); lab.appendChild(sw);
-      lab.appendChild(document.createTextNode((c >= 0 ? c + ": " : "") + name(c) + " (" + kv[1].length + ")"));
+      var text = isInst() ? name(c) : (c >= 0 ? c + ": " : "") + name(c);
+      lab.appendChild(document.createTextNode(text + " (" + kv[1].length + ")"));
       el.appendChild(lab);
     });
   }
@@ -108,7 +122,7 @@ _SCRIPT = r"""
     axes();
     var r = size, h = r / 2;
     G[mode].forEach(function (kv) {
-      if (hidden[kv[0]]) { return; }
+      if (hidden[key(kv[0])]) { return; }
       ctx.fillStyle = colour(kv[0]);
       var idx = kv[1];
       for (var j = 0; j < idx.length; j++) {
@@ -146,15 +160,25 @@ def _json_for_html(obj) -> str:
     return json.dumps(obj, separators=(",", ":")).replace("</", "<\\/")
 
 
+def _instance_hex(*ids) -> dict:
+    """Colour per instance id present (0: the background grey)."""
+    present = sorted({int(v) for a in ids if a is not None for v in np.unique(a) if v >= 0})
+    return {str(k): to_hex(instance_rgb(k) if k > 0 else BACKGROUND_RGB) for k in present}
+
+
 def html_3d(events, labels=None, sensor_size=None, path="events_3d.html", *, truth=None,
             max_points: int = 50_000, num_classes: Optional[int] = None,
             class_names: Optional[Mapping[int, str]] = None, title: str = "gmnn: events by class",
-            t_range_us=None, seed: int = 0, overwrite: bool = True) -> Path:
+            t_range_us=None, seed: int = 0, overwrite: bool = True, instances=None, truth_instances=None) -> Path:
     """Write a self-contained interactive 3-D view of ``events`` in (x, y, t).
 
     ``labels``: predicted class per event (default: the events' labels); ``truth``: true
     classes (default: the events' labels when ``labels`` is given and they exist; False:
-    none). At most ``max_points`` events are embedded. Returns ``path``.
+    none); ``instances`` / ``truth_instances``: predicted / true instance id per event, each
+    a colouring mode of the page (``instances`` default to a Prediction's own ids,
+    ``truth_instances`` to the events' instance column where predicted ids are given and
+    ``truth`` is not False; False: none). At most ``max_points`` events are embedded.
+    Returns ``path``.
     """
     from gmnn.data.formats import atomic_output
 
@@ -163,6 +187,9 @@ def html_3d(events, labels=None, sensor_size=None, path="events_3d.html", *, tru
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"{path}: expected a file name ending in .html, got {path.suffix or '(no suffix)'!r}")
+    inst, t_inst = prepare_instances(events, labels, instances, truth_instances, sensor_size, t_range_us)
+    if truth is False and truth_instances is None:
+        t_inst = None
     ev, pred, tru, (w, h) = prepare(events, labels, truth, sensor_size, t_range_us)
     if pred is None:  # colour by the events' own labels
         pred, tru = tru, None
@@ -176,7 +203,7 @@ def html_3d(events, labels=None, sensor_size=None, path="events_3d.html", *, tru
     else:
         idx = np.arange(n_total)
     ev, pred = ev[idx], pred[idx]
-    tru = None if tru is None else tru[idx]
+    tru, inst, t_inst = (None if a is None else a[idx] for a in (tru, inst, t_inst))
     t = ev["t"].astype(np.int64)
     t_lo, span = int(t.min()), max(1, int(t.max() - t.min()))
     tq = np.rint((t - t_lo) * (T_STEPS / span)).astype(np.int64)
@@ -190,6 +217,9 @@ def html_3d(events, labels=None, sensor_size=None, path="events_3d.html", *, tru
         "pred": pred.astype(int).tolist(), "truth": None if tru is None else tru.astype(int).tolist(),
         "names": names, "colors": {str(c): to_hex(pal[c]) for c in range(pal.shape[0])},
         "unlabelled": to_hex(UNLABELLED_RGB),
+        "pred_inst": None if inst is None else inst.astype(int).tolist(),
+        "truth_inst": None if t_inst is None else t_inst.astype(int).tolist(),
+        "inst_colors": _instance_hex(inst, t_inst),
     }
     page = _PAGE.format(title=html.escape(title), data=_json_for_html(data), script=_SCRIPT)
     with atomic_output(path, overwrite=overwrite) as tmp:

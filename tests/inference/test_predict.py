@@ -167,7 +167,7 @@ def test_hydra_config_in_process_with_plots(setup, tmp_path, capsys):
     [r] = run(cfg)
     assert r["format"] == "csv" and Path(r["output"]).is_file()
     names = sorted(Path(p).name for p in r["plots"])
-    assert names == ["stream.gif", "window_00004.png", "window_00004_3d.html"]
+    assert names == ["stream.gif", "stream_instances.gif", "window_00004.png", "window_00004_3d.html"]
     assert all(Path(p).parent == tmp_path / "p_plots" for p in r["plots"])
     assert "real-time factor" in capsys.readouterr().out
     with pytest.raises(ValueError, match="rule: expected one of"):

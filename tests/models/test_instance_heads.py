@@ -120,7 +120,7 @@ def test_head_free_model_unchanged():
 
 def test_gmnn_config_carries_the_offsets_head():
     m = build_variant("gmnn", num_classes=2, **TINY)
-    assert type(m.instance_head).__name__ == "OffsetHead" and m.instance_head.radius == 0.03
+    assert type(m.instance_head).__name__ == "OffsetHead" and m.instance_head.radius == 0.0175 and m.instance_head.min_size == 60
     assert build_variant("pointmixer", num_classes=2, **TINY).instance_head is None
 
 

@@ -1,6 +1,8 @@
 """The 3-D HTML view in a real browser: headless Chromium opens a generated page, a
 screenshot of its canvas holds points in each class's colour, and unticking a class in
-the legend (a real mouse click) removes that colour from the canvas.
+the legend (a real mouse click) removes that colour from the canvas; the instance modes
+(a click on their radio button) colour each predicted or true instance in its own colour,
+and unticking an instance removes it.
 
 Chromium is driven over its DevTools protocol on a pipe (``--remote-debugging-pipe``:
 JSON messages ending in NUL on file descriptors 3 and 4), so nothing but the browser
@@ -22,8 +24,8 @@ import pytest
 from PIL import Image
 
 from gmnn.viz import html_3d, palette
-from gmnn.viz.colors import to_hex
-from test_viz import scene  # background noise with two square objects, classes 3 and 7
+from gmnn.viz.colors import instance_rgb, to_hex
+from test_viz import predicted_instances, scene  # noise with two square objects, classes 3 and 7, instances 1 and 2
 
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 BROWSER = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
@@ -115,16 +117,27 @@ def colour_count(img, hex_colour, tol=2):
     return int((np.abs(img - rgb).max(axis=2) <= tol).sum())
 
 
-def click_legend(browser, cls):
-    """Click the legend checkbox of class ``cls`` with the mouse, as a person would."""
-    x, y = browser.js(f"""(() => {{
-        const box = [...document.querySelectorAll('#legend label')]
-            .find(l => l.textContent.startsWith('{cls}: ')).querySelector('input');
-        const r = box.getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; }})()""")
+def click(browser, selector_js):
+    """Click the element that the JavaScript expression ``selector_js`` finds, with the mouse."""
+    x, y = browser.js(f"""(() => {{ const r = ({selector_js}).getBoundingClientRect();
+        return [r.x + r.width / 2, r.y + r.height / 2]; }})()""")
     for kind in ("mousePressed", "mouseReleased"):
         browser.call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
-    return browser.js(f"[...document.querySelectorAll('#legend label')].find(l => l.textContent.startsWith('{cls}: '))"
-                      ".querySelector('input').checked")
+    return browser.js(f"({selector_js}).checked")
+
+
+def legend_box(prefix):
+    return (f"[...document.querySelectorAll('#legend label')].find(l => l.textContent.startsWith('{prefix}'))"
+            ".querySelector('input')")
+
+
+def click_legend(browser, cls):
+    """Click the legend checkbox of class ``cls`` with the mouse, as a person would."""
+    return click(browser, legend_box(f"{cls}: "))
+
+
+def legend_texts(browser):
+    return browser.js("[...document.querySelectorAll('#legend label')].map(l => l.textContent)")
 
 
 def test_html_view_draws_each_class_and_legend_toggles_remove_it(tmp_path):
@@ -149,5 +162,40 @@ def test_html_view_draws_each_class_and_legend_toggles_remove_it(tmp_path):
         assert colour_count(canvas_pixels(browser), colours[7]) == 0
         assert click_legend(browser, 3) is True  # ticked again: drawn again
         assert colour_count(canvas_pixels(browser), colours[3]) > 200
+    finally:
+        browser.close()
+
+
+def test_html_view_colours_instances_and_toggles_them(tmp_path):
+    s = scene(6000)
+    inst = predicted_instances(s)  # the left square split into ids 5 and 9, the right one 14
+    page = html_3d(s, s.events["label"], path=tmp_path / "view.html", num_classes=8, instances=inst)
+    ids = {k: to_hex(instance_rgb(k)) for k in (1, 2, 5, 9, 14)}
+    classes = {c: to_hex(palette(8)[c]) for c in (3, 7)}
+    assert len(set(ids.values()) | set(classes.values())) == 7
+    browser = Chromium(page.resolve().as_uri(), tmp_path / "profile")
+    try:
+        deadline = time.monotonic() + 30
+        while browser.js("document.querySelectorAll('#legend label').length") != 3:
+            assert time.monotonic() < deadline, "the page never built its legend"
+            time.sleep(0.1)
+        by_class = canvas_pixels(browser)
+        assert all(colour_count(by_class, h) > 200 for h in classes.values())
+        assert all(colour_count(by_class, h) == 0 for h in ids.values())  # class mode: no instance colours
+        assert click(browser, "document.querySelector('input[value=pinst]')") is True
+        assert [t.split(" (")[0] for t in legend_texts(browser)] == ["no instance", "instance 5", "instance 9", "instance 14"]
+        pinst = canvas_pixels(browser)
+        assert all(colour_count(pinst, ids[k]) > 200 for k in (5, 9, 14)), {k: colour_count(pinst, ids[k]) for k in ids}
+        assert all(colour_count(pinst, h) == 0 for h in classes.values())  # instance mode: no class colours
+        assert click(browser, legend_box("instance 9 ")) is False
+        hidden9 = canvas_pixels(browser)
+        assert colour_count(hidden9, ids[9]) == 0 and colour_count(hidden9, ids[5]) > 200
+        assert click(browser, "document.querySelector('input[value=tinst]')") is True
+        tinst = canvas_pixels(browser)
+        assert colour_count(tinst, ids[1]) > 200 and colour_count(tinst, ids[2]) > 200
+        assert all(colour_count(tinst, ids[k]) == 0 for k in (5, 9, 14))
+        # the class toggles are the classes' own: hiding instance 9 hid no class
+        assert click(browser, "document.querySelector('input[value=pred]')") is True
+        assert colour_count(canvas_pixels(browser), classes[3]) > 200
     finally:
         browser.close()

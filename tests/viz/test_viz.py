@@ -11,11 +11,12 @@ from PIL import Image
 
 from gmnn.data.events import EventStream, empty_events
 from gmnn.viz import animate, class_names, html_3d, label_colors, legend_entries, palette, plot_window
-from gmnn.viz.colors import BACKGROUND_RGB, UNLABELLED_RGB
+from gmnn.viz.colors import BACKGROUND_RGB, UNLABELLED_RGB, instance_colors, instance_rgb, to_hex
 
 
 def scene(n=6000, seed=0, labelled=True):
-    """A background of noise with two square objects (classes 3 and 7) drifting right."""
+    """A background of noise with two square objects (classes 3 and 7, instances 1 and 2)
+    drifting right."""
     rng = np.random.default_rng(seed)
     ev = empty_events(n)
     ev["t"] = np.sort(rng.integers(0, 200_000, n))
@@ -29,7 +30,15 @@ def scene(n=6000, seed=0, labelled=True):
     y[lab == 7] = 150 + rng.integers(0, 50, (lab == 7).sum())
     ev["x"], ev["y"], ev["p"] = x, y, rng.integers(0, 2, n)
     ev["label"] = lab if labelled else -1
+    if labelled:
+        ev["instance"] = np.select([lab == 3, lab == 7], [1, 2], 0)
     return EventStream(ev, (346, 260))
+
+
+def predicted_instances(s):
+    """A "model's" stream-stable ids: the left square split in two (ids 5, 9), the right one 14."""
+    ev = s.events
+    return np.select([(ev["label"] == 3) & (ev["y"] < 85), ev["label"] == 3, ev["label"] == 7], [5, 9, 14], 0)
 
 
 NAMES = class_names(16)
@@ -46,6 +55,66 @@ def test_palette_and_names():
     assert class_names(16, {"source": "esd"})[12] == "unknown object 2"
     entries = legend_entries(np.array([7, 0, -1, 7]), NAMES, 16)
     assert [e[0] for e in entries] == ["0: background", "7: cross block", "unlabelled"]
+
+
+def test_instance_colours_stable_per_id_and_distinct():
+    ids = np.arange(1, 41)
+    cols = instance_colors(ids)
+    assert len({to_hex(c) for c in cols}) == 40  # 40 ids, 40 colours
+    d = np.abs(cols[:, None] - cols[None]).max(axis=2) + np.eye(40)
+    assert d.min() > 0.03  # no two of them nearly equal
+    step = np.abs(cols[1:] - cols[:-1]).max(axis=1)
+    assert step.min() > 0.3  # consecutive ids (new objects of a stream) clearly apart
+    # from the id alone: the same colour whatever else is in the picture, in any order
+    assert np.array_equal(instance_colors([7, 3, 7])[[0, 2]], instance_colors([7, 7]))
+    assert tuple(instance_colors([12, 1, 2])[0]) == instance_rgb(12)
+    assert all(np.abs(np.array(instance_rgb(k)) - BACKGROUND_RGB).max() > 0.2 for k in ids)  # never background grey
+    mixed = instance_colors([0, -1, 4])
+    assert tuple(mixed[0]) == BACKGROUND_RGB and tuple(mixed[1]) == UNLABELLED_RGB and tuple(mixed[2]) == instance_rgb(4)
+    assert instance_colors([]).shape == (0, 3)
+    with pytest.raises(ValueError, match="instance_id: expected an id >= 1"):
+        instance_rgb(0)
+
+
+def test_plot_window_instance_rows(tmp_path):
+    s = scene()
+    pred, inst = s.events["label"].copy(), predicted_instances(s)
+    fig = plot_window(s, pred, class_names=NAMES, num_classes=16, instances=inst)
+    titles = [ax.get_title() for ax in fig.axes[::2]]
+    assert titles == ["predicted: x–y", "predicted instances (3): x–y", "ground truth: x–y", "true instances (2): x–y"]
+    # the class legend stays the classes' own
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["0: background", "3: book", "7: cross block"]
+    out = plot_window(s, pred, path=tmp_path / "w.png", num_classes=16, instances=inst)
+    img = Image.open(out)
+    for k in (1, 2, 5, 9, 14):  # every predicted and every true instance drawn in its colour
+        assert _colour_share(img, instance_rgb(k), tol=6) > 0.0005, k
+    # truth shown without its instances, or no truth at all
+    assert len(plot_window(s, pred, instances=inst, truth_instances=False).axes) == 6
+    assert len(plot_window(s, pred, truth=False, instances=inst).axes) == 4
+    # a Prediction brings its own ids
+    from gmnn.inference.streaming import Prediction
+
+    n = len(pred)
+    p = Prediction(pred.astype(np.int16), np.ones(n, np.float32), np.zeros(n, np.int64), np.zeros(n, np.int64),
+                   np.ones(n, bool), None, inst.astype(np.int32))
+    assert [ax.get_title() for ax in plot_window(s, p).axes[::2]][1] == "predicted instances (3): x–y"
+    # a window of the stream keeps the ids of its own events
+    fig = plot_window(s, pred, instances=inst, t_range_us=(0, 20_000))
+    assert fig.axes[2].get_title().startswith("predicted instances (")
+    with pytest.raises(ValueError, match=r"instances: expected one label per event \(6000\)"):
+        plot_window(s, pred, instances=inst[:10])
+
+
+def test_animation_by_instance(tmp_path):
+    s = scene(4000)
+    inst = predicted_instances(s)
+    out = animate(s, s.events["label"], path=tmp_path / "i.gif", num_frames=3, instances=inst)
+    img = Image.open(out)
+    img.seek(1)
+    for k in (5, 9, 14):
+        assert _colour_share(img, instance_rgb(k), tol=10) > 0.0005, k
+    with pytest.raises(ValueError, match=r"instances: expected one id per event \(4000\)"):
+        animate(s, path=tmp_path / "j.gif", instances=inst[:3])
 
 
 def _colour_share(img, rgb, tol=12):
@@ -163,9 +232,36 @@ def test_html_3d_is_self_contained(tmp_path):
         assert r.returncode == 0, r.stderr
         calls = json.loads(r.stdout.strip().splitlines()[-1])
         assert calls["fillRect"] == 2500 and calls["legend"] == len(set(data["pred"])) and calls["stroke"] == 1
+    assert data["pred_inst"] is None and data["truth_inst"] is None  # no instance ids given: no instance modes
+    inst = predicted_instances(s)
+    data = _embedded(html_3d(s, pred, path=tmp_path / "i.html", max_points=2500, instances=inst).read_text())
+    assert len(data["pred_inst"]) == len(data["truth_inst"]) == 2500
+    assert set(data["pred_inst"]) == {0, 5, 9, 14} and set(data["truth_inst"]) == {0, 1, 2}
+    assert data["inst_colors"] == {str(k): to_hex(instance_rgb(k) if k else BACKGROUND_RGB) for k in (0, 1, 2, 5, 9, 14)}
+    have = set(zip(s.events["x"].tolist(), s.events["y"].tolist(), inst.tolist()))  # ids stay with their events
+    assert all((x, y, k) in have for x, y, k in zip(data["x"][:300], data["y"][:300], data["pred_inst"][:300]))
     small = _embedded(html_3d(scene(50, labelled=False), path=tmp_path / "u.html").read_text())
     assert small["truth"] is None and set(small["pred"]) == {-1} and len(small["x"]) == 50
     with pytest.raises(ValueError, match="ending in .html"):
         html_3d(s, path=tmp_path / "v.txt")
     with pytest.raises(ValueError, match="max_points"):
         html_3d(s, path=tmp_path / "v2.html", max_points=0)
+
+
+def test_report_windows_plot_has_instance_columns(tmp_path):
+    from gmnn.evaluation.evaluate import RunResult
+    from gmnn.evaluation.plots import plot_windows
+
+    s = scene(3000)
+    ev = s.events
+    sample = {"xy": np.stack([ev["x"], ev["y"]], 1), "is_pixels": True, "y": (ev["label"] > 0).astype(int),
+              "pred": (ev["label"] > 0).astype(int), "title": "w", "split": "known"}
+    run = RunResult("gmnn", "gmnn", None, 1, 2, samples=[dict(sample)])
+    img = Image.open(plot_windows(run, tmp_path / "plain.png"))
+    assert img.size[0] < 1000 and _colour_share(img, instance_rgb(5), tol=6) == 0  # two columns, no instances
+    sample.update(instance=ev["instance"], pred_instance=predicted_instances(s))
+    run = RunResult("gmnn", "gmnn", None, 1, 2, samples=[sample])
+    img = Image.open(plot_windows(run, tmp_path / "inst.png"))
+    assert img.size[0] > 1500  # four columns: truth, prediction, true and predicted instances
+    for k in (1, 2, 5, 9, 14):
+        assert _colour_share(img, instance_rgb(k), tol=6) > 0.0005, k

@@ -23,5 +23,5 @@ down_args:
   value_pos: true              # the same in the transitions down
 instance_head:                 # the offsets head (docs/models.md, "Instance heads"); null: none
   name: offsets
-  radius: 0.03                 # grouping radius in normalised (x / W, y / H)
-  min_size: 30                 # smaller groups join the nearest bigger one
+  radius: 0.0175               # grouping radius in normalised (x / W, y / H); picked on val, 3 seeds (docs/models.md)
+  min_size: 60                 # smaller groups join the nearest bigger one

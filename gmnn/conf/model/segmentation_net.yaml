@@ -32,5 +32,5 @@ head_hidden: null
 head_dropout: 0.0
 # class-agnostic instance head on the backbone (gmnn/models/instance_heads.py, docs/models.md):
 # null (none: instance ids come from connected components of the predicted object events), or
-# {name: offsets, radius: 0.03, min_size: 30} (gmnn.yaml's) | {name: embedding, dim: 4, radius: 1.0, ...}
+# {name: offsets, radius: 0.0175, min_size: 60} (gmnn.yaml's) | {name: embedding, dim: 4, radius: 1.0, ...}
 instance_head: null
