@@ -29,14 +29,15 @@ from gmnn import ops
 from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.models.interset import INTER_SETS, inter_name, mix_weighted_edges
+from gmnn.models.interset import INTER_SETS, EdgeInterSet, inter_name, mix_weighted_edges
 from gmnn.models.registries import MIXERS, SCORING
-from gmnn.models.scoring import PairScore, hidden_width
+from gmnn.models.scoring import CCMScore, PairScore, hidden_width
 
 IMPLS = ("fused", "reference", "single")
 AGGREGATIONS = ("auto", "gather", "csr", "recompute")
 # InverseMixing's sum: csr (no gradients), kernel (CPU, with them), scatter (the tensor form, any device)
 INVERSE_HOWS = ("auto", "csr", "kernel", "scatter")
+BLOCK_IMPLS = ("auto", "kernel", "ops")   # CCMMixer.block_impl
 
 
 # -- weighted gather-sum (gmnn.ops.weighted_sums) -------------------------------------------
@@ -144,9 +145,17 @@ class IntraSet(nn.Module):
         if self.value_pos is None:
             return u
         H, n, k = w.shape
-        rel = nbrs.rel[:, :k] * self.pos_scale
-        offsets = torch.bmm(w.permute(1, 0, 2), rel.to(w.dtype))                        # [Nq, H, 3]
-        return u + torch.einsum("nhd,hcd->nhc", offsets, self.value_pos.weight.view(H, -1, 3)).reshape(n, -1)
+        offsets = torch.bmm(w.permute(1, 0, 2), self.scaled_rel(nbrs, k).to(w.dtype))     # [Nq, H, 3]
+        return u + self.position_term(offsets)
+
+    def scaled_rel(self, nbrs: Neighbourhood, k: int) -> torch.Tensor:
+        """The offsets e_i - e_j of the first ``k`` slots [Nq, k, 3], as the value embedding reads them."""
+        return nbrs.rel[:, :k] * self.pos_scale
+
+    def position_term(self, offsets: torch.Tensor) -> torch.Tensor:
+        """[Nq, C]: D_v applied per head to the weighted offsets [Nq, H, 3]."""
+        n, H = offsets.shape[:2]
+        return torch.einsum("nhd,hcd->nhc", offsets, self.value_pos.weight.view(H, -1, 3)).reshape(n, -1)
 
     def weights(self, x_src, x_dst, nbrs: Neighbourhood) -> torch.Tensor:
         """W [H, Nq, k]: one weight per (head, query, neighbour slot) with u_i = sum_j W_ij g3(x_j);
@@ -337,6 +346,10 @@ class CCMMixer(nn.Module):
 
     impl = "fused"
     edge_impl = "auto"  # gmnn.models.interset.mix_weighted_edges's impl (a class attribute: no config key)
+    # the edges inter-set's whole edge stage (scores, fold, sum, inter-set): "kernel" one pass of
+    # gmnn.ops.ccm_edges where it applies (CPU, eager, fused ccm score); "ops" the operators above
+    # (edge_impl); "auto": the kernel where it applies. No config key (benchmarks, switch_ab.py).
+    block_impl = "auto"
 
     def __init__(self, channels: int, levels: Sequence[int] = (16, 32, 48, 64),
                  weights: Optional[Sequence[float]] = None, learnable_weights: bool = False,
@@ -382,6 +395,8 @@ class CCMMixer(nn.Module):
             return self.intra(x, x, nbrs)
         reference = self.intra.impl == "reference"
         if getattr(self.inter, "needs_edges", False):
+            if self._edges_kernel_applies(x):
+                return self._edges_kernel(x, nbrs)
             k = self.k_max
             if reference:  # the reference queries its own maps: one per level, one for the union
                 nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, k, backend=nbrs.backend)
@@ -400,6 +415,48 @@ class CCMMixer(nn.Module):
         if reference:  # the reference queries its own inter-set map too
             nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, self.inter_k, backend=nbrs.backend)
         return u + self.inter(x, u, nbrs)
+
+
+    def _edges_kernel_applies(self, x: torch.Tensor) -> bool:
+        if self.block_impl not in BLOCK_IMPLS:
+            raise ValueError(f"CCMMixer.block_impl: expected one of {BLOCK_IMPLS}, got {self.block_impl!r}")
+        intra = self.intra
+        return self.block_impl != "ops" and intra.impl == "fused" and isinstance(intra.score, CCMScore) \
+            and intra.aggregation == "auto" and isinstance(self.inter, EdgeInterSet) \
+            and not torch.compiler.is_compiling() and ops.ccm_edges_supported(x)
+
+    def _edges_kernel(self, x: torch.Tensor, nbrs: Neighbourhood) -> torch.Tensor:
+        """The ``edges`` branch of :meth:`forward` as one pass of :func:`gmnn.ops.ccm_edges`: the
+        same numbers; the per-node maps (g1, g3, the inter-set's projection) and the per-edge
+        position scores (their norm takes its statistics over every edge) stay torch operators."""
+        intra, op = self.intra, self.inter
+        k = intra.width(nbrs)
+        want = self.k_max if self.inter_k is None else self.inter_k
+        kin = min(want, k)
+        member, owner = intra.score.prepare(x, x, nbrs)
+        ks, lw = intra.levels.clamped(k)
+        values = intra.value(x)
+        h = intra.heads
+        proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, values.shape[1] // h),
+                            torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, values.shape[1] // h))
+        n = nbrs.num_query
+        pos = op.position_scores(-nbrs.rel[:, :kin], want - kin).reshape(n * kin, h)
+        rel = intra.scaled_rel(nbrs, k) if intra.value_pos is not None else None
+        pair = intra.score.pair
+        u, off, r = ops.ccm_edges(member, owner, pair.out.weight, pair.out.bias, ks, lw, values, proj, pos,
+                                  op.score_term.bias, op.value.bias, nbrs.level(k), nbrs.valid_or_none(k), rel,
+                                  kin=kin, mask_fold=intra.mask_padding, order=self._row_order(nbrs))
+        out = u + op.spread(r)[: nbrs.num_source]
+        return out if off is None else out + intra.position_term(off)
+
+
+    @staticmethod
+    def _row_order(nbrs: Neighbourhood) -> torch.Tensor:
+        """The kernel's row order: the queries along a Morton curve (neighbouring rows gather the
+        same rows: 1.5-2.2x at the resolutions 0-1 in a one-thread A/B, docs/benchmarks.md), cached."""
+        if "locality_order" not in nbrs.cache:
+            nbrs.cache["locality_order"] = ops.locality_order(nbrs.pos, nbrs.batch)
+        return nbrs.cache["locality_order"]
 
 
 @MIXERS.register("ccm_reference")

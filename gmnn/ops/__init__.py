@@ -12,7 +12,8 @@ below). See docs/operators.md.
   (forward and backward written out; numba on CPU): :func:`gather_sum` and
   :func:`weighted_scatter` (:mod:`~gmnn.ops.weighted_sums`), :func:`fold_level_weights`
   (:mod:`~gmnn.ops.level_fold`), :func:`score_fold_weights` (:mod:`~gmnn.ops.score_fold`), :func:`edge_softmax_sum`
-  (:mod:`~gmnn.ops.edge_mix`), the by-source layout (:mod:`~gmnn.ops.by_source`);
+  (:mod:`~gmnn.ops.edge_mix`), a CCM block's whole edge stage :func:`ccm_edges`
+  (:mod:`~gmnn.ops.ccm_block`: scores, fold, sum and edges inter-set in one pass), the by-source layout (:mod:`~gmnn.ops.by_source`);
   :func:`weighted_sums_supported` and :func:`edge_softmax_sum_supported` say whether their
   CPU kernels run the given tensors, :func:`edge_softmax_sum_pays` whether that kernel is the
   faster path;
@@ -33,14 +34,17 @@ from gmnn.ops.level_fold import FoldFast, fold_level_weights, masked_softmax
 from gmnn.ops.score_fold import ScoreFold, score_fold_weights
 from gmnn.ops.edge_mix import EdgeSoftmaxSum, edge_softmax_sum
 from gmnn.ops.edge_mix import pays as edge_softmax_sum_pays
+from gmnn.ops.ccm_block import CCMEdges, ccm_edges, locality_order
+from gmnn.ops.ccm_block import supported as ccm_edges_supported
 from gmnn.ops.edge_mix import supported as edge_softmax_sum_supported
 from gmnn.ops.by_source import FromSlots, SourceSlots, ToSlots, contract_by_source, from_slots, source_slots, to_slots
 from gmnn.ops.amp import float32_under_autocast
 
 # under CPU autocast (bfloat16) the operators that sum over pairs run in float32 (gmnn.ops.amp)
 gather_sum, weighted_scatter, csr_weighted_sum, csr_heads, fold_level_weights, score_fold_weights, \
-    edge_softmax_sum = map(float32_under_autocast, (gather_sum, weighted_scatter, csr_weighted_sum, csr_heads,
-                                                    fold_level_weights, score_fold_weights, edge_softmax_sum))
+    edge_softmax_sum, ccm_edges = map(float32_under_autocast, (gather_sum, weighted_scatter, csr_weighted_sum,
+                                                               csr_heads, fold_level_weights, score_fold_weights,
+                                                               edge_softmax_sum, ccm_edges))
 
 __all__ = [
     "knn", "knn_levels", "fps", "sample", "inverse_map", "InverseMap", "KNN", "SAMPLERS", "INVERSE", "REGISTRIES",
@@ -50,6 +54,7 @@ __all__ = [
     "fold_level_weights", "FoldFast", "masked_softmax",
     "score_fold_weights", "ScoreFold",
     "edge_softmax_sum", "EdgeSoftmaxSum", "edge_softmax_sum_supported", "edge_softmax_sum_pays",
+    "ccm_edges", "CCMEdges", "ccm_edges_supported", "locality_order",
     "float32_under_autocast",
     "SourceSlots", "source_slots", "ToSlots", "FromSlots", "to_slots", "from_slots", "contract_by_source",
 ]

@@ -161,6 +161,20 @@ def _run(kernel, ranges, args_of):
     run_ranges(lambda a, b: kernel(*args_of(a, b)), ranges)
 
 
+def merge_online(m: torch.Tensor, den: torch.Tensor, num: torch.Tensor, dtype: torch.dtype):
+    """(r in ``dtype``, m, den, r in float64), each [Ns, H], from the threads' online softmax states
+    m, den, num [T, Ns, H] (float64; the merge is exact). Receivers in no set get r = 0, den = 1."""
+    if m.shape[0] > 1:
+        M = m.amax(0)
+        f = torch.where(m == float("-inf"), 0.0, torch.exp(m - M.clamp_min(torch.finfo(M.dtype).min)))
+        den, num, m = (den * f).sum(0), (num * f).sum(0), M
+    else:
+        den, num, m = den[0], num[0], m[0]
+    empty = den == 0
+    r64 = torch.where(empty, 0.0, num / torch.where(empty, 1.0, den))
+    return r64.to(dtype), m, torch.where(empty, 1.0, den), r64
+
+
 class EdgeSoftmaxSum(torch.autograd.Function):
     """r [Ns, H] of the module docstring; inputs W [H, E], P [Ns, H, 2H], pos [E, H], bs [H], bv [H],
     recv [E] (each pair's receiver; >= Ns: a sink, in no set), k (pairs per row: threads split whole rows).
@@ -182,16 +196,7 @@ class EdgeSoftmaxSum(torch.autograd.Function):
         bufs = [t.numpy() for t in (m, den, num)]
         slot = {rg: i for i, rg in enumerate(ranges)}
         _run(_kernels(H)[0], ranges, lambda a, b: (*npa, a, b, *(x[slot[(a, b)]] for x in bufs)))
-        if T > 1:   # merge the threads' online softmaxes
-            M = m.amax(0)
-            f = torch.where(m == float("-inf"), 0.0, torch.exp(m - M.clamp_min(torch.finfo(M.dtype).min)))
-            den, num, m = (den * f).sum(0), (num * f).sum(0), M
-        else:
-            den, num, m = den[0], num[0], m[0]
-        empty = den == 0             # receivers in no set get 0
-        r64 = torch.where(empty, 0.0, num / torch.where(empty, 1.0, den))
-        den = torch.where(empty, 1.0, den)
-        r = r64.to(W.dtype)
+        r, m, den, r64 = merge_online(m, den, num, W.dtype)
         ctx.save_for_backward(W, P, pos, bs, bv, recv, m, den, r64)
         ctx.k = k
         return r
@@ -237,4 +242,4 @@ def edge_softmax_sum(W: torch.Tensor, P: torch.Tensor, pos: torch.Tensor, bs: to
     return EdgeSoftmaxSum.apply(W, P.to(dt), pos.to(dt), bs.to(dt), bv.to(dt), recv.contiguous().long(), int(k))
 
 
-__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "supported", "pays", "PARALLEL_PAIRS"]
+__all__ = ["edge_softmax_sum", "EdgeSoftmaxSum", "merge_online", "supported", "pays", "PARALLEL_PAIRS"]

@@ -10,6 +10,13 @@ from gmnn.ops import edge_mix, inverse_map
 from models_testutil import TINY, batch_of
 
 
+@pytest.fixture(autouse=True)
+def _operators_path(monkeypatch):
+    # these tests compare the operator paths of the edges inter-set (edge_impl): keep the
+    # one-pass block kernel (CCMMixer.block_impl, tests/ops/test_ccm_edges.py) out of them
+    monkeypatch.setattr(CCMMixer, "block_impl", "ops")
+
+
 def _loop_reference(W, P, pos, bs, bv, idx, num_source):
     """r [Ns, H] with plain per-pair tensors: scores, values, the group softmax and sum."""
     H, E = W.shape

@@ -9,6 +9,13 @@ from gmnn.models.interset import grouped_is_larger
 from gmnn.models.neighbourhood import Neighbourhood
 
 
+@pytest.fixture(autouse=True)
+def _operators_path(monkeypatch):
+    # these tests compare the operator paths of the edges inter-set (edge_impl): keep the
+    # one-pass block kernel (CCMMixer.block_impl, tests/ops/test_ccm_edges.py) out of them
+    monkeypatch.setattr(CCMMixer, "block_impl", "ops")
+
+
 def _batch(sizes=(50, 7, 30), seed=0):
     """Graphs of these sizes; the 7-node one is shorter than k = 12 (padded rows)."""
     g = torch.Generator().manual_seed(seed)

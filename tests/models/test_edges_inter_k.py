@@ -7,6 +7,13 @@ from gmnn.models import CCMMixer
 from gmnn.models.neighbourhood import Neighbourhood
 
 
+@pytest.fixture(autouse=True)
+def _operators_path(monkeypatch):
+    # these tests compare the operator paths of the edges inter-set (edge_impl): keep the
+    # one-pass block kernel (CCMMixer.block_impl, tests/ops/test_ccm_edges.py) out of them
+    monkeypatch.setattr(CCMMixer, "block_impl", "ops")
+
+
 def _graph(n=60, seed=0):
     g = torch.Generator().manual_seed(seed)
     pos = torch.rand(n, 3, generator=g, dtype=torch.float64)
