@@ -147,9 +147,7 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     if k < k_all:
         idx, weights = idx[:, :k].contiguous(), weights[:, :, :k].contiguous()
     n = idx.shape[0]
-    # the maps are linear in the terms: per node a projection [Ns, H, 2H'] of the values
-    proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, C // h),
-                        torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, C // h))
+    proj = project_values(op, values, h)
     inv = nbrs.inverse(k)
     if impl == "kernel":
         # the same numbers, receiver by receiver without per-edge tensors (gmnn.ops.edge_mix)
@@ -166,6 +164,14 @@ def mix_weighted_edges(op: "EdgeInterSet", values: torch.Tensor, idx: torch.Tens
     scores = torch.relu(op.position_scores(-nbrs.rel[:, :k], repeats) + s_term + op.score_term.bias)
     vals = torch.relu(v + op.value.bias)
     return u + op.combine(scores, vals, inv, nbrs.num_source)
+
+
+def project_values(op: "EdgeInterSet", values: torch.Tensor, heads: int) -> torch.Tensor:
+    """P [Ns, H, 2H']: the values [Ns, C] of each head through the inter-set's score and value maps
+    (they are linear in the terms m = W * values, so the per-node projection serves every pair)."""
+    c = values.shape[1] // heads
+    return torch.einsum("nhc,ohc->nho", values.view(-1, heads, c),
+                        torch.cat([op.score_term.weight, op.value.weight]).view(-1, heads, c))
 
 
 def grouped_is_larger(idx: torch.Tensor, nbrs: Neighbourhood, heads: int, out: int) -> bool:

@@ -29,7 +29,7 @@ from gmnn import ops
 from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights
 from gmnn.models.neighbourhood import Neighbourhood
-from gmnn.models.interset import INTER_SETS, EdgeInterSet, inter_name, mix_weighted_edges
+from gmnn.models.interset import INTER_SETS, EdgeInterSet, inter_name, mix_weighted_edges, project_values
 from gmnn.models.registries import MIXERS, SCORING
 from gmnn.models.scoring import CCMScore, PairScore, hidden_width
 
@@ -416,7 +416,6 @@ class CCMMixer(nn.Module):
             nbrs = Neighbourhood.query(nbrs.pos, nbrs.batch, self.inter_k, backend=nbrs.backend)
         return u + self.inter(x, u, nbrs)
 
-
     def _edges_kernel_applies(self, x: torch.Tensor) -> bool:
         if self.block_impl not in BLOCK_IMPLS:
             raise ValueError(f"CCMMixer.block_impl: expected one of {BLOCK_IMPLS}, got {self.block_impl!r}")
@@ -436,24 +435,21 @@ class CCMMixer(nn.Module):
         member, owner = intra.score.prepare(x, x, nbrs)
         ks, lw = intra.levels.clamped(k)
         values = intra.value(x)
-        h = intra.heads
-        proj = torch.einsum("nhc,ohc->nho", values.view(-1, h, values.shape[1] // h),
-                            torch.cat([op.score_term.weight, op.value.weight]).view(-1, h, values.shape[1] // h))
+        proj = project_values(op, values, intra.heads)
         n = nbrs.num_query
-        pos = op.position_scores(-nbrs.rel[:, :kin], want - kin).reshape(n * kin, h)
+        pos = op.position_scores(-nbrs.rel[:, :kin], want - kin).reshape(n * kin, intra.heads)
         rel = intra.scaled_rel(nbrs, k) if intra.value_pos is not None else None
         pair = intra.score.pair
         u, off, r = ops.ccm_edges(member, owner, pair.out.weight, pair.out.bias, ks, lw, values, proj, pos,
                                   op.score_term.bias, op.value.bias, nbrs.level(k), nbrs.valid_or_none(k), rel,
                                   kin=kin, mask_fold=intra.mask_padding, order=self._row_order(nbrs))
-        out = u + op.spread(r)[: nbrs.num_source]
+        out = u + op.spread(r)
         return out if off is None else out + intra.position_term(off)
-
 
     @staticmethod
     def _row_order(nbrs: Neighbourhood) -> torch.Tensor:
         """The kernel's row order: the queries along a Morton curve (neighbouring rows gather the
-        same rows: 1.5-2.2x at the resolutions 0-1 in a one-thread A/B, docs/benchmarks.md), cached."""
+        same rows: 1.6-1.8x at the resolutions 0-1 in a one-thread A/B, docs/benchmarks.md), cached."""
         if "locality_order" not in nbrs.cache:
             nbrs.cache["locality_order"] = ops.locality_order(nbrs.pos, nbrs.batch)
         return nbrs.cache["locality_order"]
