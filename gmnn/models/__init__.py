@@ -22,13 +22,15 @@ from gmnn.models.segmentation import SegmentationNet
 from gmnn.models.summary import count_parameters, parameter_breakdown, format_breakdown
 from gmnn.models.transitions import DOWN, UP
 from gmnn.models.unet import UNet
-from gmnn.models.variants import GMNN, GTNN, PointMixerNet, build_variant, variant_config
+from gmnn.models.variants import (GMNN, GTNN, VARIANT_NODES, PointMixerNet, build_model, build_variant,
+                                  check_model_config, stored_config, variant_config)
+from gmnn.models.convert import upgrade_stored
 
 VARIANTS = {"gmnn": GMNN, "pointmixer": PointMixerNet, "gtnn": GTNN, "evsegnet": EVSegNet, "ess": ESS}
 
-# what a checkpoint may build (gmnn.training.checkpoint): the generic net, the frame models,
-# and the variant builders, which rebuild checkpoints that name gmnn.models.GMNN (written
-# before the variants became configs) as a SegmentationNet
+# what a config or a checkpoint may build (gmnn.models.build_model): the segmentor, the frame
+# models, and the variant builders (conf/model/<variant>.yaml names them; checkpoints that name
+# gmnn.models.GMNN, written before the variants became configs, go through gmnn.models.convert)
 from gmnn.registry import MODELS  # noqa: E402
 
 for _name, _cls in {**VARIANTS, "segmentation_net": SegmentationNet}.items():
@@ -36,7 +38,8 @@ for _name, _cls in {**VARIANTS, "segmentation_net": SegmentationNet}.items():
 
 __all__ = [
     "GMNN", "PointMixerNet", "GTNN", "EVSegNet", "ESS", "SegmentationNet", "UNet", "SegmentationHead", "VARIANTS",
-    "build_variant", "variant_config",
+    "build_variant", "variant_config", "VARIANT_NODES", "build_model", "check_model_config", "stored_config",
+    "upgrade_stored",
     "CCMMixer", "CCMReferenceMixer", "PointMixerMixer", "PointTransformerMixer", "IntraSet", "InterSet",
     "EdgeInterSet", "INTER_SETS", "SymmetricDown", "SymmetricUp",
     "LevelWeights", "fold_level_weights", "masked_softmax", "Neighbourhood", "DOWN", "UP",

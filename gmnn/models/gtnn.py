@@ -40,7 +40,7 @@ class PointTransformerMixer(nn.Module):
     """
 
     def __init__(self, channels: int, levels: Sequence[int] = (16,), share_planes: int = 8, norm: str = "batch",
-                 k: Optional[int] = None, **unused):
+                 k: Optional[int] = None):
         super().__init__()
         from torch_geometric.nn import PointTransformerConv
 

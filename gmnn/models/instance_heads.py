@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from gmnn.models import nodes
 from gmnn.models.layers import LinearUnit, check_channels
 from gmnn.models.registries import INSTANCE_HEADS
 
@@ -97,7 +98,7 @@ def build_instance_head(cfg, in_channels: int, norm: str):
     """The head of a model's ``instance_head`` node ``{name, **arguments}``; None for null."""
     if cfg is None:
         return None
-    return INSTANCE_HEADS.build_node(cfg, in_channels, what="instance_head", norm=norm)
+    return nodes.build(INSTANCE_HEADS, "instance_head", cfg, in_channels, context={"norm": norm})
 
 
 __all__ = ["InstanceHead", "OffsetHead", "EmbeddingHead", "build_instance_head"]

@@ -9,8 +9,8 @@
   j gathers g4(u_i), the summary of every set i that holds it, over the inverse map of
   the first ``inter_k`` neighbours.
 
-Contract: ``Op(channels, heads, **kwargs)`` (kwargs: ``k``, ``hidden``, ``pos_scale``,
-``slot_prior``, ``norm``; accept ``**kwargs``). An operator with ``needs_edges = True``
+Contract: ``Op(channels, heads, ...)``; of ``k``, ``hidden``, ``pos_scale``, ``slot_prior``
+and ``norm`` the mixer passes those the signature names (gmnn.models.nodes.offered). An operator with ``needs_edges = True``
 provides ``edge_features(terms, offsets)`` and ``combine(scores, values, inverse,
 num_source)`` and is driven by :func:`mix_through_edges`; any other one is called as
 ``op(x, u, nbrs) -> [N, C]`` with the intra-set output u.
@@ -203,7 +203,7 @@ class EdgeInterSet(nn.Module):
 
     needs_edges = True
 
-    def __init__(self, channels: int, heads: int, norm: str = "batch", **unused):
+    def __init__(self, channels: int, heads: int, norm: str = "batch"):
         super().__init__()
         check_channels("channels", channels)
         self.heads = check_channels("heads", heads)

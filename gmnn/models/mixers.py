@@ -7,9 +7,11 @@ Mixer contract (what a plugin registers, see docs/models.md)::
 
     @MIXERS.register("my_mixer")
     class MyMixer(nn.Module):
-        def __init__(self, channels: int, levels: list[int], **kwargs): ...
-            # kwargs: weights, learnable_weights, share_planes, norm, plus the YAML's
-            # ``mixer_args``; accept **kwargs to ignore what you do not use.
+        def __init__(self, channels: int, levels: list[int], k: int = 8, norm: str = "batch"): ...
+            # channels, levels: given by the backbone; the mixer node's own keys ({name: my_mixer, k: 4})
+            # are checked against this signature; the backbone's shared weights,
+            # learnable_weights, share_planes and norm come only if the signature names them
+            # (gmnn.models.nodes, docs/overview.md)
         k_max: int          # neighbours it reads from the stage's kNN map (0: none)
         def forward(self, x: Tensor [N, channels], nbrs: Neighbourhood) -> Tensor [N, channels]
 
@@ -26,6 +28,7 @@ import torch
 from torch import nn
 
 from gmnn import ops
+from gmnn.models import nodes
 from gmnn.models.layers import check_channels, heads_for, row_chunks
 from gmnn.models.levels import LevelWeights
 from gmnn.models.neighbourhood import Neighbourhood
@@ -99,7 +102,7 @@ class IntraSet(nn.Module):
         args = dict(score_args or {})
         if score == "pointmixer":
             args.setdefault("k", self.levels.k_max)
-        self.score = SCORING.build(score, channels, self.heads, **args)
+        self.score = nodes.build(SCORING, "score_args", {"name": score, **args}, channels, self.heads)
         self.value = nn.Linear(channels, channels)  # g3
         if not isinstance(value_pos, bool):
             raise ValueError(f"value_pos: expected true or false, got {value_pos!r}")
@@ -304,7 +307,7 @@ class InterSet(nn.Module):
     g4(u_i) from every set i that contains it, softmax-weighted over that group."""
 
     def __init__(self, channels: int, heads: int, k: int, hidden: Optional[int] = None, pos_scale: float = 10.0,
-                 slot_prior: Optional[torch.Tensor] = None, **unused):
+                 slot_prior: Optional[torch.Tensor] = None):
         super().__init__()
         self.k = check_channels("inter_k", k)
         self.message = nn.Linear(channels, channels)  # g4
@@ -338,12 +341,12 @@ class CCMMixer(nn.Module):
     impl = "fused"
     edge_impl = "auto"  # gmnn.models.interset.mix_weighted_edges's impl (a class attribute: no config key)
 
-    def __init__(self, channels: int, levels: Sequence[int] = (16, 32, 48, 64),
+    def __init__(self, channels: int, levels: Sequence[int],
                  weights: Optional[Sequence[float]] = None, learnable_weights: bool = False,
                  share_planes: int = 8, score: str = "ccm", score_args: Optional[dict] = None,
                  inter="edges", inter_k: Optional[int] = None, inter_hidden: Optional[int] = None,
                  mask_padding: bool = True, chunk_edges: int = 16384, aggregation: str = "auto",
-                 impl: Optional[str] = None, norm: str = "batch", value_pos: bool = False, **unused):
+                 impl: Optional[str] = None, norm: str = "batch", value_pos: bool = False):
         super().__init__()
         self.intra = IntraSet(channels, levels, weights, learnable_weights, share_planes, score, score_args,
                               impl or self.impl, mask_padding, chunk_edges, aggregation, value_pos)
@@ -362,7 +365,7 @@ class CCMMixer(nn.Module):
                 self.inter_k = check_channels("inter_k", inter_k)
                 if self.inter_k > lv.k_max:
                     raise ValueError(f"inter_k: {self.inter_k} exceeds the largest level {lv.k_max}")
-            self.inter = cls(channels, self.intra.heads, norm=norm)
+            self.inter = cls(channels, self.intra.heads, **nodes.offered(cls, {"norm": norm}, {}, ()))
             return
         self.inter_k = min(lv.levels) if inter_k is None else check_channels("inter_k", inter_k)
         if self.inter_k > lv.k_max:
@@ -370,8 +373,8 @@ class CCMMixer(nn.Module):
         pos_scale = float((score_args or {}).get("pos_scale", 10.0))
         with torch.no_grad():
             prior = lv.slot_prior(self.inter_k)
-        self.inter = cls(channels, self.intra.heads, k=self.inter_k, hidden=inter_hidden, pos_scale=pos_scale,
-                         slot_prior=prior, norm=norm)
+        offer = {"k": self.inter_k, "hidden": inter_hidden, "pos_scale": pos_scale, "slot_prior": prior, "norm": norm}
+        self.inter = cls(channels, self.intra.heads, **nodes.offered(cls, offer, {}, ()))
 
     @property
     def k_max(self) -> int:

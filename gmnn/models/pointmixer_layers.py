@@ -121,7 +121,7 @@ class PointMixerMixer(nn.Module):
     """
 
     def __init__(self, channels: int, levels: Sequence[int] = (16,), share_planes: int = 8, norm: str = "batch",
-                 inter="edges", k: Optional[int] = None, chunk_edges: int = 16384, **unused):
+                 inter="edges", k: Optional[int] = None, chunk_edges: int = 16384):
         super().__init__()
         self.k = one_k("pointmixer mixer", levels, k)
         self.intra = PointMixerIntraSet(channels, self.k, share_planes, norm)
@@ -172,7 +172,7 @@ class SymmetricDown(_Sampling):
 
     def __init__(self, in_channels: int, out_channels: int, levels: Sequence[int] = (16,), ratio: float = 0.25,
                  sampler: str = "fps", sampler_backend: str = "auto", norm: str = "batch", k: Optional[int] = None,
-                 mask_padding: bool = True, **unused):
+                 mask_padding: bool = True):
         super().__init__(ratio, sampler, sampler_backend)
         self.k = one_k("symmetric down", levels, k)
         self.proj = LinearUnit(in_channels, out_channels, norm)
@@ -208,7 +208,7 @@ class SymmetricUp(nn.Module):
     k_max = 0
 
     def __init__(self, coarse_channels: int, fine_channels: int, levels: Sequence[int] = (16,),
-                 k: Optional[int] = None, norm: str = "batch", mix_norm: str = "layer", **unused):
+                 k: Optional[int] = None, norm: str = "batch", mix_norm: str = "layer"):
         super().__init__()
         self.k = one_k("symmetric up", levels, k)
         self.skip = LinearUnit(fine_channels, fine_channels, norm)

@@ -1,5 +1,7 @@
 """The registries of the models' choosable parts, owned by the models layer.
 
+* ``BACKBONES``       a segmentor's backbone (``unet``: gmnn.models.unet)
+* ``HEADS``           a segmentor's per-event semantic head (``linear``: gmnn.models.heads)
 * ``MIXERS``          whole mixing layers (``nn.Module`` classes) — what users register
 * ``SCORING``         per-neighbour score networks (``nn.Module`` classes)
 * ``INTER_SETS``      inter-set operators of the CCM mixer (``edges``, ``summary``)
@@ -15,6 +17,8 @@ named in ``plugins:``.
 
 from gmnn.registry import Registry
 
+BACKBONES = Registry("backbone")
+HEADS = Registry("head")
 MIXERS = Registry("mixer")
 SCORING = Registry("scoring")
 INTER_SETS = Registry("inter_set")
@@ -23,6 +27,6 @@ UP = Registry("transition_up")
 FRAME_ENCODERS = Registry("frame_encoder")
 INSTANCE_HEADS = Registry("instance_head")
 
-ALL = {r.kind: r for r in (MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS, INSTANCE_HEADS)}
+ALL = {r.kind: r for r in (BACKBONES, HEADS, MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS, INSTANCE_HEADS)}
 
-__all__ = ["MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "INSTANCE_HEADS", "ALL"]
+__all__ = ["BACKBONES", "HEADS", "MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "INSTANCE_HEADS", "ALL"]

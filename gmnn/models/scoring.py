@@ -4,7 +4,7 @@ Contract of a score network (what a plugin registers)::
 
     @SCORING.register("my_score")
     class MyScore(nn.Module):
-        def __init__(self, channels: int, heads: int, **kwargs): ...
+        def __init__(self, channels: int, heads: int, hidden: int = 8): ...   # + the keys of score_args
         def prepare(self, x_src, x_dst, nbrs):     # per-node terms, computed once per node
             ...
         def forward(self, prep, nbrs, rows, k):
@@ -83,8 +83,7 @@ class CCMScore(nn.Module):
     Nothing depends on k, so one network serves every level.
     """
 
-    def __init__(self, channels: int, heads: int, hidden: Optional[int] = None, pos_scale: float = 10.0,
-                 **unused):
+    def __init__(self, channels: int, heads: int, hidden: Optional[int] = None, pos_scale: float = 10.0):
         super().__init__()
         d = hidden_width(channels, hidden)
         self.g1 = nn.Linear(check_channels("channels", channels), d)

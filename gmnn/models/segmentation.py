@@ -1,10 +1,10 @@
-"""SegmentationNet: input features + U-Net backbone + per-event head, built from primitives.
+"""SegmentationNet: a segmentor of nodes (backbone, head, instance head, losses), built from primitives.
 
-Every variant (``gmnn``, ``pointmixer``, ``gtnn``) is this class with the arguments of
-its config (conf/model/<variant>.yaml over conf/model/segmentation_net.yaml), so they
-share the backbone, the head and (in the training helper) the loss. Constructor arguments are primitives only (ints, floats, strings, lists,
-dicts of those): ``model.config`` holds them and ``type(model)(**model.config)``
-rebuilds the model, which is what a checkpoint stores.
+Every variant (``gmnn``, ``pointmixer``, ``gtnn``) is this class with its node table
+(gmnn.models.variants), so they share the backbone, the heads and (in training) the
+losses. Constructor arguments are primitives only (ints, floats, strings, lists, dicts of
+those): ``model.config`` holds them and ``type(model)(**model.config)`` rebuilds the model,
+which is what a checkpoint stores.
 """
 
 from __future__ import annotations
@@ -17,11 +17,13 @@ import torch
 from torch import nn
 
 from gmnn import ops
-from gmnn.models import eval_groups
-from gmnn.models.heads import SegmentationHead
+from gmnn.models import eval_groups, nodes
+from gmnn.models import heads as _heads  # noqa: F401  (registers the head linear)
 from gmnn.models.instance_heads import build_instance_head
-from gmnn.models.unet import UNet
+from gmnn.models import unet as _unet  # noqa: F401  (registers the backbone unet)
+from gmnn.models.registries import BACKBONES, HEADS
 from gmnn.plain import to_plain
+from gmnn.schema import ConfigError
 
 
 def plain(value: Any, what: str = "model") -> Any:
@@ -105,11 +107,25 @@ class EventModel(nn.Module):
 
 
 class SegmentationNet(EventModel):
-    """Per-event segmentation network: logits [N, num_classes] for a graph batch.
+    """Per-event segmentor: a backbone, a semantic head, an optional instance head and their
+    losses, each a node ``{name: <registered name>, ...its arguments}`` (docs/overview.md,
+    "Building a part"), built by :func:`gmnn.models.nodes.build`:
 
-    Input features: the normalised positions (x, y, t) always, followed by
-    ``x`` [N, in_channels] when ``in_channels > 0`` (``in_channels=0``: the
-    positions are the only features; a ``x`` attribute is then ignored).
+    * ``backbone``: a ``BACKBONES`` node (``unet``: gmnn.models.unet.UNet), given the input
+      width (3 positions + ``in_channels``);
+    * ``head``: a ``HEADS`` node (``linear``), given the backbone's width, ``num_classes``
+      and the backbone's first norm;
+    * ``instance_head``: an ``INSTANCE_HEADS`` node or null (none: the models before issue 29);
+    * ``loss``, ``instance_loss``: the training's nodes (gmnn.training.losses /
+      instance_losses: built and checked there, kept here so that the config and the
+      checkpoint hold the whole segmentor).
+
+    Input features: the normalised positions (x, y, t) always, followed by ``x``
+    [N, in_channels] when ``in_channels > 0`` (``in_channels=0``: the positions are the
+    only features; a ``x`` attribute is then ignored). Every argument is a primitive:
+    ``get_config()`` returns them and ``SegmentationNet(**cfg)`` rebuilds the model. The
+    variants (gmnn, pointmixer, gtnn) are node tables over these defaults
+    (gmnn.models.variants); configs of the flat layout go through gmnn.models.convert.
     """
 
     # "bfloat16": the backbone under CPU autocast (GEMMs in bfloat16, the pair sums in float32:
@@ -117,50 +133,26 @@ class SegmentationNet(EventModel):
     # (issue 30) with benchmarks/switch_ab.py.
     autocast = None
 
-    # Every argument is given: their values live once, in conf/model/segmentation_net.yaml,
-    # and a variant is a config over it (gmnn.models.variants.build_variant in Python).
-    ARGUMENTS = (
-        "num_classes", "in_channels", "widths", "enc_blocks", "dec_blocks", "mixer", "levels", "weights",
-        "learnable_weights", "share_planes", "mixer_args", "down", "down_args", "up", "up_args", "ratio", "sampler",
-        "sampler_backend", "knn_backend", "norm", "mix_norm", "head_hidden", "head_dropout", "stage_levels", "mid",
-    )
-    # optional: the variant's name; plugins (older configs; now the config's top-level list)
-    # instance_head: null (no head: the models and checkpoints before issue 29) or {name, ...}
-    OPTIONAL = {"name": "segmentation_net", "plugins": None, "instance_head": None}
-
-    def __init__(self, **kwargs):
+    def __init__(self, name: str = "segmentation_net", num_classes: int = 16, in_channels: int = 0,
+                 backbone: Any = "unet", head: Any = "linear", instance_head: Any = None, loss: Any = None,
+                 instance_loss: Any = None, plugins: Optional[list] = None):
         super().__init__()
-        known = set(self.ARGUMENTS) | set(self.OPTIONAL)
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"{type(self).__name__}: unknown argument(s) {unknown}; known: {sorted(known)}")
-        missing = [k for k in self.ARGUMENTS if k not in kwargs]
-        if missing:
-            raise ValueError(f"{type(self).__name__}: missing argument(s) {missing}: a variant is a config; build it "
-                             "from conf/model/<variant>.yaml or with gmnn.models.build_variant(name, **overrides)")
-        cfg = {k: plain(v, f"model.{k}") for k, v in {**self.OPTIONAL, **kwargs}.items()}
+        cfg = {k: plain(v, nodes.here(k)) for k, v in dict(
+            name=name, num_classes=num_classes, in_channels=in_channels, backbone=backbone, head=head,
+            instance_head=instance_head, loss=loss, instance_loss=instance_loss, plugins=plugins).items()}
         self.config: Dict[str, Any] = cfg
-        check_plugins_imported(cfg["plugins"])
-        for name in ("num_classes",):
-            if isinstance(cfg[name], bool) or not isinstance(cfg[name], int) or cfg[name] < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {cfg[name]!r}")
+        check_plugins_imported(cfg["plugins"])  # older configs: now the config's top-level list
+        if isinstance(cfg["num_classes"], bool) or not isinstance(cfg["num_classes"], int) or cfg["num_classes"] < 1:
+            raise ConfigError(f"{nodes.here('num_classes')}: expected a positive integer, got {cfg['num_classes']!r}")
         if isinstance(cfg["in_channels"], bool) or not isinstance(cfg["in_channels"], int) or cfg["in_channels"] < 0:
-            raise ValueError(f"in_channels: expected an integer >= 0, got {cfg['in_channels']!r}")
+            raise ConfigError(f"{nodes.here('in_channels')}: expected an integer >= 0, got {cfg['in_channels']!r}")
         self.num_classes, self.in_channels = cfg["num_classes"], cfg["in_channels"]
-        common = dict(weights=cfg["weights"], share_planes=cfg["share_planes"],
-                      learnable_weights=cfg["learnable_weights"])
-        mixer_kwargs = {**common, **(cfg["mixer_args"] or {})}  # the UNet adds each stage's norm
-        down_kwargs = {**common, "ratio": cfg["ratio"], "sampler": cfg["sampler"],
-                       "sampler_backend": cfg["sampler_backend"], **(cfg["down_args"] or {})}
-        up_kwargs = {"weights": cfg["weights"], "share_planes": cfg["share_planes"], **(cfg["up_args"] or {})}
-        self.backbone = UNet(3 + self.in_channels, cfg["widths"], cfg["enc_blocks"], cfg["dec_blocks"],
-                             cfg["mixer"], cfg["levels"], mixer_kwargs, cfg["down"], down_kwargs,
-                             cfg["up"], up_kwargs, cfg["norm"], cfg["knn_backend"], cfg["mix_norm"],
-                             cfg["stage_levels"], cfg["mid"])
-        self.head = SegmentationHead(self.backbone.out_channels, self.num_classes, cfg["head_hidden"],
-                                     cfg["head_dropout"], self.backbone.norms[0])
+        nodes.check_external(cfg)  # the losses' nodes, checked by their owner (the training) when it is loaded
+        self.backbone = nodes.build(BACKBONES, "backbone", cfg["backbone"], 3 + self.in_channels)
+        width, norm = self.backbone.out_channels, self.backbone.norms[0]
+        self.head = nodes.build(HEADS, "head", cfg["head"], width, self.num_classes, context={"norm": norm})
         # registered as a child only when configured, so head-free state dicts load unchanged
-        self.instance_head = build_instance_head(cfg["instance_head"], self.backbone.out_channels, self.backbone.norms[0])
+        self.instance_head = build_instance_head(cfg["instance_head"], width, norm)
 
     # -- input -------------------------------------------------------------------
     def features(self, data) -> tuple:

@@ -1,15 +1,16 @@
 """Transitions between resolutions, each in a small registry of its own.
 
-Down contract: ``Down(in_channels, out_channels, levels, **kwargs)`` with ``k_max``
+Down contract: ``Down(in_channels, out_channels, levels, ...its own arguments)`` with ``k_max``
 (neighbours it reads from the fine stage's kNN map) and
 ``forward(x, nbrs_fine) -> (x_coarse, down)``, ``down`` the
 :class:`Neighbourhood` of the kept nodes among the fine nodes (the index map
 it used; its ``pos``/``batch`` are the coarse graph's).
 
-Both get ``norm`` (node-wise units) and ``mix_norm`` (units on aggregated or
-coarse features) keywords.
+Of the backbone's shared ``weights``, ``share_planes``, ``learnable_weights`` (down only),
+``norm`` (node-wise units) and ``mix_norm`` (units on aggregated or coarse features) each
+gets those its signature names (gmnn.models.nodes); the node's keys are checked against it.
 
-Up contract: ``Up(coarse_channels, fine_channels, levels, **kwargs)`` with
+Up contract: ``Up(coarse_channels, fine_channels, levels, ...its own arguments)`` with
 ``forward(x_coarse, x_skip, down, nbrs_fine) -> x_fine``.
 """
 
@@ -50,12 +51,12 @@ class MixDown(_Sampling):
     map (no new query); the map is returned for the matching transition up.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, levels: Sequence[int] = (16, 32, 48, 64),
+    def __init__(self, in_channels: int, out_channels: int, levels: Sequence[int],
                  weights: Optional[Sequence[float]] = None, ratio: float = 0.25, sampler: str = "fps",
                  sampler_backend: str = "auto", norm: str = "batch", share_planes: int = 8, score: str = "ccm",
                  score_args: Optional[dict] = None, learnable_weights: bool = False, impl: str = "fused",
                  mask_padding: bool = True, chunk_edges: int = 16384, aggregation: str = "auto",
-                 mix_norm: str = "layer", value_pos: bool = False, **unused):
+                 mix_norm: str = "layer", value_pos: bool = False):
         super().__init__(ratio, sampler, sampler_backend)
         self.pre = LinearUnit(in_channels, out_channels, norm)
         self.agg = IntraSet(out_channels, levels, weights, learnable_weights, share_planes, score, score_args,
@@ -78,8 +79,7 @@ class MaxPoolDown(_Sampling):
     """Point-Transformer transition down: sampler + kNN + Linear([x_j; e_j - e_i]) + norm + ReLU + max-pool."""
 
     def __init__(self, in_channels: int, out_channels: int, levels: Sequence[int] = (16,), ratio: float = 0.25,
-                 sampler: str = "fps", sampler_backend: str = "auto", norm: str = "batch", k: Optional[int] = None,
-                 **unused):
+                 sampler: str = "fps", sampler_backend: str = "auto", norm: str = "batch", k: Optional[int] = None):
         super().__init__(ratio, sampler, sampler_backend)
         self.k = check_channels("k", k) if k is not None else max(levels)
         self.node = nn.Linear(in_channels, out_channels)
@@ -110,10 +110,9 @@ class ReuseUp(nn.Module):
     Fine nodes in no down set get the skip features alone.
     """
 
-    def __init__(self, coarse_channels: int, fine_channels: int, levels: Sequence[int] = (16, 32, 48, 64),
+    def __init__(self, coarse_channels: int, fine_channels: int, levels: Sequence[int],
                  weights: Optional[Sequence[float]] = None, share_planes: int = 8, norm: str = "batch",
-                 hidden: Optional[int] = None, prior: bool = True, pos_scale: float = 10.0, mix_norm: str = "layer",
-                 **unused):
+                 hidden: Optional[int] = None, prior: bool = True, pos_scale: float = 10.0, mix_norm: str = "layer"):
         super().__init__()
         self.coarse = LinearUnit(coarse_channels, fine_channels, mix_norm)
         self.skip = LinearUnit(fine_channels, fine_channels, norm)
@@ -139,7 +138,7 @@ class KNNUp(nn.Module):
     def __init__(self, coarse_channels: int, fine_channels: int, levels: Sequence[int] = (16,), k: int = 16,
                  share_planes: int = 8, norm: str = "batch", score: str = "ccm",
                  score_args: Optional[dict] = None, mask_padding: bool = True, chunk_edges: int = 16384,
-                 aggregation: str = "auto", mix_norm: str = "layer", **unused):
+                 aggregation: str = "auto", mix_norm: str = "layer"):
         super().__init__()
         self.k = check_channels("k", k)
         self.coarse = LinearUnit(coarse_channels, fine_channels, mix_norm)
@@ -162,7 +161,7 @@ class InterpolateUp(nn.Module):
     features at the fine nodes, plus the skip (Point Transformer's transition up)."""
 
     def __init__(self, coarse_channels: int, fine_channels: int, levels: Sequence[int] = (16,), k: int = 3,
-                 norm: str = "batch", mix_norm: str = "layer", **unused):
+                 norm: str = "batch", mix_norm: str = "layer"):
         super().__init__()
         self.k = check_channels("k", k)
         self.coarse = LinearUnit(coarse_channels, fine_channels, mix_norm)

@@ -8,16 +8,18 @@ resolution reuse the encoder's map, and transition down takes its rows from it.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import List, Optional, Sequence
 
 import torch
 from torch import nn
 
+from gmnn.models import nodes
 from gmnn.models.layers import LinearUnit, check_channels, make_norm
 from gmnn.models.neighbourhood import Neighbourhood
 from gmnn.models.pointmixer_layers import GlobalMid
 from gmnn.models.transitions import DOWN, UP
-from gmnn.models.registries import MIXERS
+from gmnn.models.registries import BACKBONES, MIXERS
 
 
 class MixerBlock(nn.Module):
@@ -29,11 +31,14 @@ class MixerBlock(nn.Module):
     away from them (docs/models.md, "Normalisation").
     """
 
-    def __init__(self, channels: int, mixer: str, levels: Sequence[int], mixer_kwargs: dict, norm: str = "batch",
-                 mix_norm: str = "layer"):
+    def __init__(self, channels: int, mixer, levels: Sequence[int], mixer_kwargs: Optional[dict] = None,
+                 norm: str = "batch", mix_norm: str = "layer", context: Optional[dict] = None):
         super().__init__()
         self.pre = LinearUnit(channels, channels, norm)
-        self.mixer = MIXERS.build(mixer, channels, list(levels), **mixer_kwargs)
+        # mixer: a MIXERS node ({name, ...its arguments} or a name; mixer_kwargs: more of its arguments);
+        # context: the backbone's shared values, passed where the mixer's signature names them
+        node = {"name": mixer, **(mixer_kwargs or {})} if isinstance(mixer, str) else {**mixer, **(mixer_kwargs or {})}
+        self.mixer = nodes.build(MIXERS, "mixer", node, channels, list(levels), context={**(context or {}), "norm": norm})
         k = getattr(self.mixer, "k_max", None)
         if isinstance(k, bool) or not isinstance(k, int) or k < 0:
             raise ValueError(f"mixer {mixer!r}: expected an integer attribute k_max >= 0 "
@@ -116,6 +121,14 @@ def stage_level_lists(levels, stage_levels, stages: int) -> List[List[int]]:
     return [list(r) for r in rows]
 
 
+def _own_levels(node, lv: List[List[int]]):
+    """(the node without ``levels``, the level list of each resolution: the node's own, else ``lv``)."""
+    if isinstance(node, Mapping) and node.get("levels") is not None:
+        rest = {k: v for k, v in node.items() if k != "levels"}
+        return rest, [list(node["levels"])] * len(lv)
+    return node, lv
+
+
 def _check_list(name: str, value, length: int, minimum: int) -> List[int]:
     value = list(value)
     if len(value) != length or any(isinstance(v, bool) or not isinstance(v, int) or v < minimum for v in value):
@@ -123,14 +136,22 @@ def _check_list(name: str, value, length: int, minimum: int) -> List[int]:
     return value
 
 
+@BACKBONES.register("unet")
 class UNet(nn.Module):
-    """Encoder-decoder over resolutions 0 (all events) .. S-1 (coarsest).
+    """Encoder-decoder over resolutions 0 (all events) .. S-1 (coarsest); the backbone ``unet``.
 
-    ``norm`` (node-wise linear units) and ``mix_norm`` (units on aggregated,
-    set-level features: after each mixer, after the aggregation of a transition
-    down, on the coarse features a transition up sends) are one kind for all or
-    one per resolution: resolution s's blocks and the transitions into it use
-    entry s (the stem entry 0, the middle MLP the last).
+    ``mixer``, ``down``, ``up``: nodes of ``MIXERS``, ``DOWN``, ``UP`` ({name, ...its own
+    arguments}); ``levels``, ``weights``, ``learnable_weights``, ``share_planes``, ``norm``
+    and ``mix_norm`` are shared: each part gets those its signature names
+    (:mod:`gmnn.models.nodes`), a key of its node overriding them (``down: {name: mix,
+    levels: [...], weights: [...]}`` fixes the transitions' own levels, as the k-set
+    ablation does).
+
+    ``norm`` (node-wise linear units) and ``mix_norm`` (units on aggregated, set-level
+    features: after each mixer, after the aggregation of a transition down, on the coarse
+    features a transition up sends) are one kind for all or one per resolution: resolution
+    s's blocks and the transitions into it use entry s (the stem entry 0, the middle MLP the
+    last).
 
     ``stage_levels`` (one level list per resolution; default ``levels`` everywhere)
     gives resolution s's blocks and the transitions into it their levels (PointMixer:
@@ -140,10 +161,10 @@ class UNet(nn.Module):
 
     def __init__(self, in_channels: int, widths: Sequence[int] = (32, 64, 128, 256, 512),
                  enc_blocks: Sequence[int] = (0, 1, 1, 1, 1), dec_blocks: Sequence[int] = (1, 1, 1, 1, 0),
-                 mixer: str = "ccm", levels: Sequence[int] = (16, 32, 48, 64), mixer_kwargs: Optional[dict] = None,
-                 down: str = "mix", down_kwargs: Optional[dict] = None, up: str = "reuse",
-                 up_kwargs: Optional[dict] = None, norm="batch", knn_backend: str = "auto", mix_norm="layer",
-                 stage_levels: Optional[Sequence[Sequence[int]]] = None, mid: str = "mlp"):
+                 levels: Sequence[int] = (16, 32, 48, 64), weights: Optional[Sequence[float]] = None,
+                 learnable_weights: bool = False, share_planes: int = 8,
+                 stage_levels: Optional[Sequence[Sequence[int]]] = None, mixer="ccm", down="mix", up="reuse",
+                 mid: str = "mlp", norm="batch", mix_norm="layer", knn_backend: str = "auto"):
         super().__init__()
         check_channels("in_channels (incl. the 3 positions)", in_channels)
         widths = list(widths)
@@ -156,27 +177,28 @@ class UNet(nn.Module):
         self.widths, self.knn_backend = widths, knn_backend
         self.norms = norms = stage_norms(norm, S)
         self.mix_norms = mnorms = _stage_norms("mix_norm", mix_norm, S)
-        mk, dk, uk = dict(mixer_kwargs or {}), dict(down_kwargs or {}), dict(up_kwargs or {})
         lv = stage_level_lists(levels, stage_levels, S)
-        # down_args / up_args may hold their own levels: the transitions then keep them
-        # whatever the mixers' levels are (the k-set ablation varies only the CCM levels)
-        down_lv = [list(dk.pop("levels"))] * S if "levels" in dk else lv
-        up_lv = [list(uk.pop("levels"))] * S if "levels" in uk else lv
+        shared = {"weights": weights, "share_planes": share_planes}
+        # a down / up node may hold its own levels: the transitions then keep them whatever
+        # the mixers' levels are (the k-set ablation varies only the CCM levels)
+        down, down_lv = _own_levels(down, lv)
+        up, up_lv = _own_levels(up, lv)
 
         def stage(s, n):
-            kw = {**mk, "norm": norms[s]}
-            return Stage(*[MixerBlock(widths[s], mixer, lv[s], kw, norms[s], mnorms[s]) for _ in range(n)])
+            return Stage(*[MixerBlock(widths[s], mixer, lv[s], None, norms[s], mnorms[s],
+                                      {**shared, "learnable_weights": learnable_weights}) for _ in range(n)])
 
         self.stem = LinearUnit(in_channels, widths[0], norms[0])
         self.enc = nn.ModuleList([stage(s, enc_blocks[s]) for s in range(S)])
         # the transition into resolution s + 1 uses that resolution's levels, the one into s those of s
-        self.down = nn.ModuleList([DOWN.build(down, widths[s], widths[s + 1], down_lv[s + 1], norm=norms[s + 1],
-                                              mix_norm=mnorms[s + 1], **dk) for s in range(S - 1)])
+        self.down = nn.ModuleList([nodes.build(DOWN, "down", down, widths[s], widths[s + 1], down_lv[s + 1], context={
+            **shared, "learnable_weights": learnable_weights, "norm": norms[s + 1], "mix_norm": mnorms[s + 1]})
+            for s in range(S - 1)])
         if mid not in MIDS:
             raise ValueError(f"mid: expected one of {MIDS}, got {mid!r}")
         self.mid = LinearUnit(widths[-1], widths[-1], norms[-1]) if mid == "mlp" else GlobalMid(widths[-1], norms[-1])
-        self.up = nn.ModuleList([UP.build(up, widths[s + 1], widths[s], up_lv[s], norm=norms[s],
-                                          mix_norm=mnorms[s], **uk) for s in range(S - 1)])
+        self.up = nn.ModuleList([nodes.build(UP, "up", up, widths[s + 1], widths[s], up_lv[s], context={
+            **shared, "norm": norms[s], "mix_norm": mnorms[s]}) for s in range(S - 1)])
         self.dec = nn.ModuleList([stage(s, dec_blocks[s]) for s in range(S)])
         self.stage_k = [max(self.enc[s].k_max(), self.dec[s].k_max(),
                             self.down[s].k_max if s < S - 1 else 0) for s in range(S)]

@@ -1,57 +1,85 @@
-"""Variants are configs: ``conf/model/<variant>.yaml`` over ``segmentation_net.yaml``.
+"""The variants and the one build path of a model config.
 
-:func:`build_variant` builds one from Python with the packaged YAML's values (the one
-place they are written) and your overrides. ``GMNN``, ``PointMixerNet`` and ``GTNN`` are
-such builders under the names the variant classes had: ``GMNN(num_classes=3)`` still
-works, and checkpoints written before the classes went (``_target_: gmnn.models.GMNN``)
-rebuild through them (they are registered in ``gmnn.registry.MODELS``) as a
-:class:`~gmnn.models.segmentation.SegmentationNet` with their stored arguments.
+A variant is a node table over :class:`~gmnn.models.segmentation.SegmentationNet`'s
+signature defaults (:data:`VARIANT_NODES`, written here once): ``GMNN(**overrides)``,
+``PointMixerNet``, ``GTNN`` (and ``build_variant(name, **overrides)``) merge the overrides
+into it, node by node (:func:`gmnn.models.nodes.merge`), and build. conf/model/<variant>.yaml
+names the builder (``_target_: gmnn.models.GMNN``); ``++model.backbone.mixer.inter_k=16``
+on the command line is such an override. Overrides in the flat layout (``widths=``,
+``mixer_args=``) are moved into their nodes first (:mod:`gmnn.models.convert`).
+
+:func:`build_model` is the one way from a model config (``_target_`` + arguments) to a
+model, for training, the Python API and (after :func:`gmnn.models.convert.upgrade_stored`)
+checkpoints: ``_target_`` must name a class or builder registered in
+:data:`gmnn.registry.MODELS`. :func:`check_model_config` runs the same build on the meta
+device: every key and value is checked (one-line :class:`~gmnn.schema.ConfigError`) and no
+tensor storage is allocated.
 """
 
 from __future__ import annotations
 
-import functools
-from pathlib import Path
-from typing import Any, Dict
+import copy
+from collections.abc import Mapping
+from typing import Any, Callable, Dict, Tuple
 
+from gmnn.models import nodes
+from gmnn.models.convert import is_flat, to_nodes
 from gmnn.models.segmentation import SegmentationNet
+from gmnn.plain import to_plain
+from gmnn.schema import ConfigError
 
-MODEL_CONFIGS = Path(__file__).resolve().parents[1] / "conf" / "model"  # the packaged configs
-BASE = "segmentation_net"
+# the segmentor's default parts (SegmentationNet's signature), the base of every variant
+PARTS = {"backbone": {"name": "unet"}, "head": {"name": "linear"}}
+
+# each variant's values, as nodes over the signature defaults (the paper's GMNN: docs/models.md)
+VARIANT_NODES: Dict[str, Dict[str, Any]] = {
+    # the generic segmentor: every value its signature's (unet of ccm mixers, mix down, reuse up)
+    "segmentation_net": {"name": "segmentation_net"},
+    # GMNN, about 3.83 M parameters: CCM (levels 16, 32, 48, 64 with weights 0.1..0.4, then PointMixer's
+    # inter-set mixing of the per-edge terms through the inverse map) in the blocks, CCM aggregation in
+    # the transitions down (FPS /4), transitions up through the inverted down map, positions in the
+    # values (value_pos), the offsets instance head
+    "gmnn": {"name": "gmnn",
+             "backbone": {"name": "unet", "enc_blocks": [0, 1, 2, 4, 1], "dec_blocks": [1, 1, 1, 2, 0],
+                          "weights": [0.1, 0.2, 0.3, 0.4], "mixer": {"name": "ccm", "value_pos": True},
+                          "down": {"name": "mix", "value_pos": True}},
+             "instance_head": {"name": "offsets"}},
+    # PointMixer (Choe et al., ECCV 2022) as its segmentation code builds it, about 6.42 M parameters:
+    # intra-set, inter-set (edges) and hierarchical mixing, symmetric transitions, k = 8 at full
+    # resolution and 16 below, its global first decoder transition
+    "pointmixer": {"name": "pointmixer",
+                   "backbone": {"name": "unet", "enc_blocks": [1, 2, 3, 5, 2], "dec_blocks": [1, 1, 1, 1, 1],
+                                "levels": [16], "stage_levels": [[8], [16], [16], [16], [16]],
+                                "mixer": {"name": "pointmixer"}, "down": {"name": "symmetric"},
+                                "up": {"name": "symmetric"}, "mid": "global"}},
+    # GTNN-like graph transformer, about 3.97 M parameters: PyG PointTransformerConv at k = 16, FPS + kNN
+    # + max-pool down, kNN interpolation (k = 3) up
+    "gtnn": {"name": "gtnn",
+             "backbone": {"name": "unet", "enc_blocks": [1, 1, 2, 2, 1], "levels": [16],
+                          "mixer": {"name": "point_transformer"}, "down": {"name": "maxpool"},
+                          "up": {"name": "interpolate"}}},
+}
 
 
-@functools.lru_cache(maxsize=None)
-def _variant_yaml(name: str) -> Dict[str, Any]:
-    from omegaconf import OmegaConf
-
-    path = MODEL_CONFIGS / f"{name}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in MODEL_CONFIGS.glob("*.yaml"))
-        raise ValueError(f"variant {name!r}: no {path.name} in {MODEL_CONFIGS}; known: {known}")
-    node = OmegaConf.load(path)
-    parents = [d for d in node.pop("defaults", []) if d != "_self_"]
-    merged = OmegaConf.merge(*[OmegaConf.create(_variant_yaml(p)) for p in parents], node)
-    return OmegaConf.to_container(merged, resolve=True)  # ${oc.select:data.num_classes,16} -> 16 without data
-
-
-def variant_config(name: str) -> Dict[str, Any]:
-    """The arguments of variant ``name`` as its packaged YAML gives them (no ``_target_``)."""
-    cfg = dict(_variant_yaml(name))
-    target = cfg.pop("_target_", None)
-    if target != "gmnn.models.SegmentationNet":
-        raise ValueError(f"variant {name!r}: {MODEL_CONFIGS / (name + '.yaml')} builds {target!r}, not a SegmentationNet")
-    return cfg
+def variant_config(name: str, **overrides: Any) -> Dict[str, Any]:
+    """The arguments of ``SegmentationNet`` for variant ``name`` with ``overrides`` (flat keys
+    moved into their nodes, then merged node by node)."""
+    if name not in VARIANT_NODES:
+        raise ConfigError(f"model: unknown variant {name!r}{nodes.nearest(name, list(VARIANT_NODES))}; "
+                          f"known: {', '.join(sorted(VARIANT_NODES))}")
+    over = to_plain(overrides, nodes.here())
+    base = nodes.merge(dict(PARTS), copy.deepcopy(VARIANT_NODES[name]))
+    return nodes.merge(base, to_nodes(over) if is_flat(over) else over)
 
 
 def build_variant(variant: str, /, **overrides: Any) -> SegmentationNet:
-    """``SegmentationNet`` with ``variant``'s config and ``overrides`` (per key; a stored
-    config's own ``name`` may be among them)."""
-    return SegmentationNet(**{**variant_config(variant), **overrides})
+    """``SegmentationNet`` of ``variant`` with ``overrides`` (see :func:`variant_config`)."""
+    return SegmentationNet(**variant_config(variant, **overrides))
 
 
 class VariantBuilder:
     """``GMNN(**overrides)`` -> :func:`build_variant` ``("gmnn", **overrides)``; ``.DEFAULTS``:
-    the variant's config, read from its YAML."""
+    the variant's node table."""
 
     def __init__(self, variant: str, class_name: str):
         self.variant, self.__name__, self.__qualname__ = variant, class_name, class_name
@@ -59,7 +87,10 @@ class VariantBuilder:
 
     @property
     def DEFAULTS(self) -> Dict[str, Any]:  # noqa: N802  (the name the variant classes had)
-        return variant_config(self.variant)
+        return copy.deepcopy(VARIANT_NODES[self.variant])
+
+    def config(self, **overrides: Any) -> Dict[str, Any]:
+        return variant_config(self.variant, **overrides)
 
     def __call__(self, **overrides: Any) -> SegmentationNet:
         return build_variant(self.variant, **overrides)
@@ -72,4 +103,67 @@ GMNN = VariantBuilder("gmnn", "GMNN")
 PointMixerNet = VariantBuilder("pointmixer", "PointMixerNet")
 GTNN = VariantBuilder("gtnn", "GTNN")
 
-__all__ = ["build_variant", "variant_config", "VariantBuilder", "GMNN", "PointMixerNet", "GTNN", "MODEL_CONFIGS"]
+
+def target_of(obj: Any) -> str:
+    """The ``_target_`` naming a registered model class or builder (``gmnn.models.GMNN``)."""
+    import gmnn.models
+
+    name = getattr(obj, "__name__", "")
+    if getattr(gmnn.models, name, None) is obj or isinstance(obj, VariantBuilder):
+        return f"gmnn.models.{name}"
+    return f"{obj.__module__}.{obj.__qualname__}"
+
+
+def registered(target: Any) -> Any:
+    """The entry of :data:`gmnn.registry.MODELS` that ``target`` names, else a ConfigError."""
+    from gmnn.registry import MODELS
+
+    for _, obj in MODELS.items():
+        if target_of(obj) == target:
+            return obj
+    known = [target_of(o) for _, o in MODELS.items()]
+    raise ConfigError(f"{nodes.here('_target_')}: {target!r} is not a registered model{nodes.nearest(str(target), known)}; "
+                      f"registered: {', '.join(sorted(set(known)))} (a model of your own: "
+                      "gmnn.registry.MODELS.register(name, cls) in a plugin module)")
+
+
+def resolve(model_cfg: Any) -> Tuple[Callable, Dict[str, Any]]:
+    """(the class to call, its keyword arguments) of a model config with ``_target_``."""
+    cfg = to_plain(model_cfg, nodes.here())
+    if not isinstance(cfg, Mapping) or not isinstance(cfg.get("_target_"), str):
+        raise ConfigError(f"{nodes.here()}: expected a model config with a '_target_' (a registered model), got {cfg!r}")
+    cfg = dict(cfg)
+    entry = registered(cfg.pop("_target_"))
+    cfg.pop("_convert_", None)
+    if isinstance(entry, VariantBuilder):
+        return SegmentationNet, entry.config(**cfg)
+    if entry is SegmentationNet and is_flat(cfg):
+        return SegmentationNet, to_nodes(cfg)
+    return entry, cfg
+
+
+def build_model(model_cfg: Any, path: str = "model") -> Any:
+    """The model of a config (``_target_`` + arguments): the one build path."""
+    with nodes.at(path):
+        cls, kwargs = resolve(model_cfg)
+        return nodes.construct(cls, path, **kwargs)
+
+
+def check_model_config(model_cfg: Any, path: str = "model") -> None:
+    """Check a whole model config (every node's keys against its part's signature, every
+    value by its part's own checks) by building it on the meta device: no tensor storage,
+    a few milliseconds. Raises :class:`gmnn.schema.ConfigError` (one line, the key's full
+    path, the nearest valid key)."""
+    import torch
+
+    with torch.device("meta"):
+        build_model(model_cfg, path)
+
+
+def stored_config(model: Any) -> Dict[str, Any]:
+    """What a checkpoint stores of ``model``: ``_target_`` and its whole config."""
+    return {"_target_": target_of(type(model)), **model.get_config()}
+
+
+__all__ = ["VARIANT_NODES", "build_variant", "variant_config", "VariantBuilder", "GMNN", "PointMixerNet", "GTNN",
+           "build_model", "check_model_config", "resolve", "registered", "stored_config", "target_of"]

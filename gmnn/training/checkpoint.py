@@ -167,6 +167,10 @@ def stored_class(config: Any, registry, what: str, path: PathLike) -> Tuple[type
 
     if not isinstance(config, Mapping) or not isinstance(config.get("_target_"), str):
         raise ValueError(f"checkpoint {str(path)!r}: its {what} config has no '_target_' to rebuild from")
+    if registry is MODELS:  # the flat layout of older checkpoints -> nodes (gmnn.models.convert)
+        from gmnn.models import upgrade_stored
+
+        config = upgrade_stored(config)
     target = config["_target_"]
     kwargs = {}
     for key, value in config.items():
@@ -188,11 +192,26 @@ def stored_class(config: Any, registry, what: str, path: PathLike) -> Tuple[type
     return cls, kwargs
 
 
+def _target_name(cls) -> str:
+    from gmnn.models.variants import target_of
+
+    return target_of(cls)
+
+
 def build_stored(config: Any, registry, what: str, path: PathLike) -> Any:
     """Build the class a stored config names (see :func:`stored_class`)."""
+    from gmnn.registry import MODELS
+    from gmnn.schema import ConfigError
+
     cls, kwargs = stored_class(config, registry, what, path)
     try:
+        if registry is MODELS:  # the one build path of a model config
+            from gmnn.models import build_model
+
+            return build_model({"_target_": _target_name(cls), **kwargs})
         return cls(**kwargs)
+    except ConfigError as exc:  # a key or value of the stored config: one line naming it
+        raise ConfigError(f"checkpoint {str(path)!r}: {exc}") from None
     except Exception as exc:
         raise ValueError(f"checkpoint {str(path)!r}: could not rebuild its {what} "
                          f"({cls.__module__}.{cls.__qualname__}) from its stored config: {type(exc).__name__}: {exc}") from exc
@@ -255,7 +274,14 @@ def check_checkpoint(path: PathLike, expected_variant: Optional[str] = None, plu
     import gmnn.models  # noqa: F401  (registers the built-in variants)
 
     import_plugins(info, plugins)
-    stored_class(info["model_config"], MODELS, "model", path)
+    cls, kwargs = stored_class(info["model_config"], MODELS, "model", path)
+    from gmnn.models import check_model_config
+    from gmnn.schema import ConfigError
+
+    try:  # every key and value of the stored model config, before anything is built or read further
+        check_model_config({"_target_": _target_name(cls), **kwargs})
+    except ConfigError as exc:
+        raise ConfigError(f"checkpoint {str(path)!r}: {exc}") from None
     return ckpt, info
 
 

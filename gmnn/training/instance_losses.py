@@ -89,6 +89,31 @@ class InstanceLoss(torch.nn.Module):
         return self.weight * self.fn(raw, data.pos, instance, batch, self.head[0], **self.options)
 
 
+def check_instance_loss_node(node: Any, where: str = "model.instance_loss",
+                             model_cfg: Optional[Mapping[str, Any]] = None) -> None:
+    """ConfigError for an instance loss node with an unknown name or key (``name`` null: the
+    loss of the model's instance head, ``model_cfg['instance_head']``)."""
+    from gmnn.models.nodes import check_keys, nearest
+    from gmnn.models.registries import INSTANCE_HEADS
+    from gmnn.schema import ConfigError
+
+    if not isinstance(node, Mapping):
+        raise ConfigError(f"{where}: expected {{weight: 1.0, name: null | <one of {', '.join(INSTANCE_LOSSES.names())}>, "
+                          f"...}}, got {node!r}")
+    name = node.get("name")
+    head = (model_cfg or {}).get("instance_head")
+    if name is None and isinstance(head, Mapping) and head.get("name") in INSTANCE_HEADS:
+        name = INSTANCE_HEADS.get(head["name"]).loss
+    if name is None:  # no head: the node is not used
+        return
+    if name not in INSTANCE_LOSSES:
+        raise ConfigError(f"{where}.name: unknown instance_loss {name!r}{nearest(str(name), INSTANCE_LOSSES.names())}; "
+                          f"registered: {', '.join(INSTANCE_LOSSES.names())}")
+    options = [k for k, v in node.items() if k not in ("weight", "name") and v is not None]
+    check_keys(INSTANCE_LOSSES.get(name), options, where, ("raw", "pos", "instance", "batch", "head"),
+               f"instance_loss {name!r}")
+
+
 def build_instance_loss(model, cfg: Optional[Mapping[str, Any]]) -> Optional[InstanceLoss]:
     """The instance loss of ``model``'s instance head (None without a head)."""
     head = getattr(model, "instance_head", None)
@@ -97,4 +122,12 @@ def build_instance_loss(model, cfg: Optional[Mapping[str, Any]]) -> Optional[Ins
     return InstanceLoss(head, **dict(cfg or {}))
 
 
-__all__ = ["offset_l1", "discriminative", "InstanceLoss", "build_instance_loss", "instance_index", "INSTANCE_LOSSES"]
+def _register_check() -> None:
+    from gmnn.models.nodes import EXTERNAL_NODES
+
+    EXTERNAL_NODES["instance_loss"] = check_instance_loss_node
+
+
+_register_check()
+
+__all__ = ["offset_l1", "discriminative", "InstanceLoss", "build_instance_loss", "check_instance_loss_node", "instance_index", "INSTANCE_LOSSES"]

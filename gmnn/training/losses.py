@@ -140,10 +140,37 @@ class SegmentationLoss(nn.Module):
         return self.fn(logits, target, weight=weight, ignore_index=self.ignore_index, **self.options)
 
 
+OWN_KEYS = ("name", "class_weights", "ignore_index")  # SegmentationLoss's; the rest are the function's
+
+
+def check_loss_node(node: Any, where: str = "model.loss", model_cfg: Optional[Mapping[str, Any]] = None) -> None:
+    """ConfigError for a loss node whose name is not registered or whose keys the loss does
+    not take (``where``: its full key path); values are checked when it is built."""
+    from gmnn.models.nodes import check_keys, nearest
+    from gmnn.schema import ConfigError
+
+    if not isinstance(node, Mapping):
+        raise ConfigError(f"{where}: expected a loss node {{name: <one of {', '.join(LOSSES.names())}>, ...}}, got {node!r}")
+    name = node.get("name") or "cross_entropy"
+    if name not in LOSSES:
+        raise ConfigError(f"{where}.name: unknown loss {name!r}{nearest(str(name), LOSSES.names())}; registered loss "
+                          f"names: {', '.join(LOSSES.names())}")
+    options = [k for k, v in node.items() if k not in OWN_KEYS and v is not None]
+    check_keys(LOSSES.get(name), options, where, ("logits", "target", "weight", "ignore_index"), f"loss {name!r}")
+
+
 def build_loss(cfg: Optional[Mapping[str, Any]], num_classes: int) -> SegmentationLoss:
     """A :class:`SegmentationLoss` from the node ``{name, **options}`` (None or no name: cross-entropy)."""
     name, options = LOSSES.split_node({"name": "cross_entropy", **(cfg or {})}, "loss")  # no name: cross-entropy
     return SegmentationLoss(num_classes, name=name, **options)
 
 
-__all__ = ["SegmentationLoss", "build_loss", "focal_loss", "LOSSES", "IGNORE_INDEX"]
+def _register_check() -> None:
+    from gmnn.models.nodes import EXTERNAL_NODES
+
+    EXTERNAL_NODES["loss"] = check_loss_node  # a model config is checked whole (gmnn.models.check_model_config)
+
+
+_register_check()
+
+__all__ = ["SegmentationLoss", "build_loss", "check_loss_node", "focal_loss", "LOSSES", "IGNORE_INDEX"]

@@ -1,8 +1,11 @@
 """One LightningModule for every model variant.
 
 The module gets the model as a *config dict* (``_target_`` + primitive arguments) and
-builds it with ``hydra.utils.instantiate``; its hyper-parameters are therefore plain
-dicts, lists, strings and numbers. Checkpoints load with
+builds it with :func:`gmnn.models.build_model` (the one build path of configs, the Python
+API and checkpoints); it keeps the model's whole config (``model.get_config()``: the
+variant's nodes with the overrides) as its ``model`` hyper-parameter, so its
+hyper-parameters are plain dicts, lists, strings and numbers. The losses are the
+segmentor's nodes ``model.loss`` and ``model.instance_loss``, built here. Checkpoints load with
 ``torch.load(path, weights_only=True)`` and rebuild their model without the original
 config files (see :mod:`gmnn.training.checkpoint`).
 
@@ -89,13 +92,15 @@ class SegmentationModule(pl.LightningModule):
     """Per-event segmentation of event graphs: loss, metrics, optimiser, checkpoints.
 
     Args:
-        model: model config dict with ``_target_`` (built by ``hydra.utils.instantiate``).
+        model: model config dict with ``_target_`` (built by :func:`gmnn.models.build_model`); its
+            ``loss`` node ``{name, **kwargs}`` (:mod:`gmnn.training.losses`; none: cross-entropy) and
+            ``instance_loss`` node ``{weight, name, **kwargs}`` of its instance head, if it has one
+            (:mod:`gmnn.training.instance_losses`; none: weight 1, the head's own loss).
         num_classes: classes of the logits (16 for ESD: background, 10 known, 5 unknown).
         optimizer: ``{name, **kwargs}`` (see :mod:`gmnn.training.optim`).
         scheduler: ``{name, **kwargs}`` or None.
-        loss: ``{name, **kwargs}`` (see :mod:`gmnn.training.losses`) or None (cross-entropy).
-        instance_loss: ``{weight, name, **kwargs}`` of the model's instance head, if it has one
-            (:mod:`gmnn.training.instance_losses`; None: weight 1, the head's own loss).
+        loss, instance_loss: the losses of a model config without them (the Python API before the
+            losses were the model's nodes); with them, an error naming ``model.loss``.
         metrics: options of the validation metrics: ``boundary`` (bool), ``boundary_px``, ``boundary_close_px``,
             ``include_background``.
         variant: the model variant's name (for checks when loading); derived when None.
@@ -120,35 +125,35 @@ class SegmentationModule(pl.LightningModule):
         model = _primitive(model, "model")
         if not isinstance(model, dict) or "_target_" not in model:
             raise ValueError(f"model: expected a config mapping with a '_target_' key, got {model!r}")
+        for key, value in (("loss", loss), ("instance_loss", instance_loss)):
+            if value is not None:
+                if model.get(key) is not None:
+                    raise ValueError(f"{key}: the model config has its own (model.{key}); give one of them")
+                model[key] = _primitive(value, key)
         optimizer = _primitive(optimizer or {"name": "adamw", "lr": 1e-3}, "optimizer")
         scheduler = _primitive(scheduler, "scheduler")
         check_optimizer_config(optimizer)
         check_scheduler_config(scheduler)
+        from gmnn.models import build_model, stored_config
+
+        # the plugins were imported once by the entry point (validate_config); kept here for the record
+        self.model = build_model(model)
+        stored = stored_config(self.model)  # the whole config: the variant's nodes with the overrides
         self.save_hyperparameters(
             {
-                "model": model,
+                "model": stored,
                 "num_classes": int(num_classes),
                 "optimizer": optimizer,
                 "scheduler": scheduler,
-                "loss": _primitive(loss, "loss"),
                 "metrics": _primitive(metrics or {}, "metrics"),
-                "variant": variant or variant_of(model),
+                "variant": variant or variant_of(stored),
                 "data": _primitive(data, "data"),
                 "plugins": _primitive(list(plugins or []), "plugins"),
-                "instance_loss": _primitive(instance_loss, "instance_loss"),
             }
         )
-        from hydra.utils import instantiate
-
-        # the plugins were imported once by the entry point (validate_config); kept here for the record
-        try:
-            self.model = instantiate(model, _convert_="all")
-        except Exception as exc:  # Hydra wraps the cause; say which model failed and why
-            cause = exc.__cause__ or exc
-            raise ValueError(f"model: building {model['_target_']!r} failed: {type(cause).__name__}: {cause}") from exc
-        self.criterion = build_loss(self.hparams.loss, self.hparams.num_classes)
+        self.criterion = build_loss(stored.get("loss"), self.hparams.num_classes)
         # None for a model without an instance head (the loss is then the semantic one alone)
-        self.instance_criterion = build_instance_loss(self.model, self.hparams.get("instance_loss"))
+        self.instance_criterion = build_instance_loss(self.model, stored.get("instance_loss"))
         mopts = dict(self.hparams.metrics)
         unknown = sorted(set(mopts) - {"boundary", "boundary_px", "boundary_close_px", "include_background"})
         if unknown:

@@ -58,17 +58,19 @@ def check_data_root(data_cfg: DictConfig) -> None:
 
 def validate_config(cfg: DictConfig) -> None:
     """Raise a clear error for a config that cannot train; cheap (builds no model or data)."""
+    from gmnn.models import check_model_config
     from gmnn.registry import import_user_modules
     from gmnn.training.losses import build_loss
     from gmnn.training.optim import check_optimizer_config, check_scheduler_config
 
-    from gmnn.schema import check_config
+    from gmnn.schema import ConfigError, check_config
 
     missing = [k for k in REQUIRED_KEYS if k not in cfg or cfg[k] is None]
     if missing:
         raise ValueError(f"config: missing required section(s) {missing} (compose from conf/train.yaml)")
     check_config(cfg, "train")  # types and ranges of every key (gmnn/schema.py)
     import_user_modules(list(cfg.get("plugins") or []))
+    check_model_config(cfg.model)  # every node of the model: keys, names, values (gmnn.models, on the meta device)
     for section in ("model", "data"):
         if "_target_" not in cfg[section]:
             raise ValueError(f"{section}: expected a config with '_target_', got keys {sorted(cfg[section])}")
@@ -82,7 +84,14 @@ def validate_config(cfg: DictConfig) -> None:
     num_classes = num_classes_of(cfg)
     check_optimizer_config(OmegaConf.to_container(cfg.optimizer, resolve=True))
     check_scheduler_config(OmegaConf.to_container(cfg.scheduler, resolve=True) if cfg.get("scheduler") else None)
-    build_loss(OmegaConf.to_container(cfg.loss, resolve=True) if cfg.get("loss") else None, num_classes)
+    moved = [k for k in ("loss", "instance_loss") if cfg.get(k) is not None]
+    if moved:  # the losses are the model's nodes (issue 31)
+        raise ConfigError(f"{moved[0]}: the losses are nodes of the model now: write model.{moved[0]}.<key>=... "
+                          f"(e.g. model.loss.name=focal; docs/overview.md)")
+    try:
+        build_loss(OmegaConf.to_container(cfg.model.loss, resolve=True) if cfg.model.get("loss") else None, num_classes)
+    except ValueError as exc:  # its own checks name loss.<key>
+        raise ConfigError(f"model.{exc}" if str(exc).startswith("loss") else f"model.loss: {exc}") from None
     seed = cfg.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise ValueError(f"seed: expected an integer or null, got {seed!r}")
@@ -115,16 +124,15 @@ def check_resume_checkpoint(path: str, variant: str, cfg: DictConfig) -> None:
     if bad is not None:  # a resumed run would train on NaN from its first step
         raise ValueError(f"ckpt_path: {path!r}: weight {bad!r} holds NaN or inf (the run that wrote it diverged); "
                          "resume from an earlier checkpoint")
-    target = cfg.model._target_
-    stored = info["model_config"].get("_target_")
-    # a checkpoint of a variant class (gmnn.models.GMNN, before the variants became configs)
-    # holds the same SegmentationNet; check_variant has matched the variants
-    legacy = stored in ("gmnn.models.GMNN", "gmnn.models.PointMixerNet", "gmnn.models.GTNN")
-    if stored != target and not (legacy and target == "gmnn.models.SegmentationNet"):
-        raise ValueError(
-            f"ckpt_path: {path!r} holds a model of class {info['model_config'].get('_target_')!r}, "
-            f"but the config builds {target!r}"
-        )
+    from gmnn.models import upgrade_stored
+    from gmnn.models.variants import resolve, target_of
+
+    # the classes both build (a variant builder, gmnn.models.GMNN, builds a SegmentationNet, as
+    # does a stored config of the flat layout); check_variant has matched the variants
+    built = target_of(resolve(cfg.model)[0])
+    stored = str(upgrade_stored(info["model_config"]).get("_target_"))
+    if stored != built:
+        raise ValueError(f"ckpt_path: {path!r} holds a model of class {stored!r}, but the config builds {built!r}")
     if "export" in (ckpt.get("gmnn") or {}):  # written by gmnn.training.export; Lightning said "Missing key(s) criterion.weight"
         raise ValueError(f"ckpt_path: {path!r} is an exported model (its weights only, no optimiser or loop state to "
                          f"resume); to start a run from its weights use init_from={path} (init_from=pretrained for the "
@@ -305,8 +313,6 @@ def build_module(cfg: DictConfig):
         num_classes=num_classes_of(cfg),
         optimizer=c("optimizer"),
         scheduler=c("scheduler"),
-        loss=c("loss"),
-        instance_loss=c("instance_loss"),
         metrics=c("metrics"),
         variant=model_variant(cfg),
         data=c("data"),

@@ -16,7 +16,9 @@ import torch
 from torch import nn
 
 from gmnn.models.frames.encoders import EventCells, build_encoder, locate_events
+from gmnn.models import nodes
 from gmnn.models.segmentation import EventModel, plain
+from gmnn.schema import ConfigError
 
 
 def gather_event_logits(logits_map: torch.Tensor, ev: EventCells) -> torch.Tensor:
@@ -40,17 +42,20 @@ class FrameSegmentationNet(EventModel):
     built from positions, pixels and polarity ``p`` (see :mod:`.encoders`).
     """
 
+    # loss, instance_loss: the training's nodes, kept in the config like SegmentationNet's (a
+    # frame model has no instance head, so instance_loss is unused)
     COMMON: Dict[str, Any] = dict(num_classes=16, in_channels=0, width=346, height=260, downsample=1,
-                                  encoder="evsegnet6", encoder_args=None)
+                                  encoder="evsegnet6", encoder_args=None, loss=None, instance_loss=None)
     DEFAULTS: Dict[str, Any] = {}
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs):  # the keys of COMMON and DEFAULTS, checked here (no **unused)
         super().__init__()
         known = {**self.COMMON, **self.DEFAULTS}
-        unknown = sorted(set(kwargs) - set(known))
-        if unknown:
-            raise ValueError(f"{type(self).__name__}: unknown argument(s) {unknown}; known: {sorted(known)}")
+        for key in sorted(set(kwargs) - set(known)):
+            raise ConfigError(f"{nodes.here(key)}: unknown key of {type(self).__name__}{nodes.nearest(key, sorted(known))} "
+                              f"(its keys: {', '.join(sorted(known))})")
         cfg = {k: plain(v) for k, v in {**known, **kwargs}.items()}
+        nodes.check_external(cfg)
         self.config: Dict[str, Any] = cfg
         for name in ("num_classes", "width", "height", "downsample"):
             _positive_int(name, cfg[name])

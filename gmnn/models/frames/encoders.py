@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from gmnn.models import nodes
 from gmnn.models.registries import FRAME_ENCODERS
 
 
@@ -168,5 +169,6 @@ class VoxelGrid(nn.Module):
 
 
 def build_encoder(name: str, args=None) -> nn.Module:
-    """The registered encoder ``name`` built with ``args`` (a dict)."""
-    return FRAME_ENCODERS.build(name, **dict(args or {}))
+    """The registered encoder ``name`` built with ``args`` (a dict; its keys checked against the
+    encoder's signature, an unknown one a ConfigError naming ``<model>.encoder_args.<key>``)."""
+    return nodes.build(FRAME_ENCODERS, "encoder_args", {"name": name, **dict(args or {})})
