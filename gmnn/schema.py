@@ -137,34 +137,6 @@ REPORT: Dict[str, Spec] = {
     "report.timing.num_graphs": POS_INT, "report.timing.repeats": POS_INT, "report.timing.warmup": NONNEG_INT,
 }
 
-# keys shared by the model configs of conf/model/ (each constructor checks its own as well)
-MODEL: Dict[str, Spec] = {
-    "model": MAPPING, "model._target_": STR, "model.num_classes": POS_INT, "model.in_channels": NONNEG_INT,
-    "model.widths": list_of(POS_INT, nonempty=True), "model.enc_blocks": INTS, "model.dec_blocks": INTS,
-    "model.name": STR, "model.mixer": STR, "model.levels": POS_INT | list_of(POS_INT, nonempty=True),
-    "model.weights": optional(list_of(number(0), nonempty=True)), "model.learnable_weights": BOOL,
-    "model.share_planes": POS_INT, "model.mixer_args": optional(MAPPING), "model.mixer_args.score": STR,
-    "model.mixer_args.inter": BOOL | STR, "model.mixer_args.inter_k": optional(POS_INT),
-    "model.mixer_args.value_pos": BOOL, "model.down_args.value_pos": BOOL,
-    "model.down": STR, "model.down_args": optional(MAPPING), "model.down_args.impl": STR, "model.down_args.score": STR,
-    "model.up": STR, "model.up_args": optional(MAPPING), "model.up_args.k": POS_INT, "model.up_args.score": STR,
-    "model.ratio": number(0, 1, lo_open=True), "model.sampler": STR, "model.sampler_backend": STR,
-    "model.knn_backend": STR, "model.norm": NORM, "model.mix_norm": NORM, "model.mid": STR,
-    "model.stage_levels": optional(list_of(list_of(POS_INT, nonempty=True), nonempty=True)),
-    "model.head_hidden": optional(POS_INT | list_of(POS_INT)), "model.head_dropout": FRACTION, "model.plugins": MODULES,
-    # the instance head (gmnn.models.instance_heads): its constructor checks the rest
-    "model.instance_head": optional(MAPPING), "model.instance_head.name": STR,
-    "model.instance_head.hidden": optional(POS_INT), "model.instance_head.radius": number(0, lo_open=True),
-    "model.instance_head.min_size": POS_INT, "model.instance_head.dim": POS_INT,
-    "model.instance_head.delta_v": number(0, lo_open=True), "model.instance_head.delta_d": number(0, lo_open=True),
-    # frame baselines
-    "model.width": POS_INT, "model.height": POS_INT, "model.downsample": POS_INT, "model.encoder": STR,
-    "model.encoder_args": optional(MAPPING), "model.encoder_args.bins": POS_INT, "model.encoder_args.normalize": BOOL,
-    "model.encoder_args.log_counts": BOOL, "model.blocks": INTS, "model.entry_convs": POS_INT,
-    "model.middle_convs": NONNEG_INT, "model.dropout": FRACTION, "model.base": POS_INT, "model.res_blocks": NONNEG_INT,
-    "model.bins_per_step": POS_INT,
-}
-
 TRAINER: Dict[str, Spec] = {
     "trainer": MAPPING, "trainer._target_": STR, "trainer.accelerator": STR, "trainer.devices": DEVICES, "trainer.num_nodes": POS_INT, "trainer.strategy": STR,
     "trainer.max_epochs": optional(integer(-1)), "trainer.max_steps": integer(-1),
@@ -177,19 +149,13 @@ TRAINER: Dict[str, Spec] = {
 }
 
 TRAIN: Dict[str, Spec] = {
-    **DATA, **REPORT, **MODEL, **TRAINER,
+    **DATA, **REPORT, **TRAINER,
     "plugins": MODULES, "seed": optional(integer()), "deterministic": BOOL | one_of("warn"),
     "ckpt_path": optional(STR), "init_from": optional(STR), "evaluate": BOOL, "output_dir": STR, "overwrite_run": BOOL,
     "optimizer": MAPPING, "optimizer.name": STR, "optimizer.lr": number(0, lo_open=True, finite=True),
     "optimizer.weight_decay": optional(number(0, finite=True)), "optimizer.momentum": optional(number(0, 1, hi_open=True)),
     "scheduler": optional(MAPPING), "scheduler.name": STR, "scheduler.warmup": number(0),
     "scheduler.min_lr_ratio": PROB,
-    "loss": optional(MAPPING), "loss.name": STR,
-    "loss.class_weights": optional(one_of("inverse_frequency") | list_of(number(0), nonempty=True)),
-    "loss.label_smoothing": optional(FRACTION), "loss.gamma": optional(number(0)),
-    "instance_loss": optional(MAPPING), "instance_loss.weight": number(0), "instance_loss.name": optional(STR),
-    "instance_loss.delta_v": optional(number(0, lo_open=True)), "instance_loss.delta_d": optional(number(0, lo_open=True)),
-    "instance_loss.gamma": optional(number(0)),
     "metrics": MAPPING, "checkpoint": MAPPING, "metrics.boundary": BOOL, "metrics.boundary_px": number(0, lo_open=True), "metrics.boundary_close_px": number(0), "metrics.include_background": BOOL,
     "callbacks": MAPPING, "callbacks.*": MAPPING, "callbacks.*._target_": STR,
     "callbacks.*.dirpath": optional(STR), "callbacks.*.filename": STR, "callbacks.*.monitor": optional(STR),

@@ -49,19 +49,22 @@ scheduler:
   name: warmup_cosine
   warmup: 0.05          # fraction of all steps
   min_lr_ratio: 0.02
-loss:
-  name: cross_entropy   # or focal (+ gamma)
-  # null, a list of num_classes numbers, or inverse_frequency (1/sqrt(freq) over the training
-  # split): the default weighs the rare object classes up, so short runs do not settle on
-  # "all background" (the paper does not say; experiment=paper sets null)
-  class_weights: inverse_frequency
-  label_smoothing: null  # cross_entropy's option (null: its default, 0; focal takes gamma instead)
-# the instance head's loss (model.instance_head; gmnn/training/instance_losses.py), added to
-# the semantic loss times weight; name null: the head's own (offsets: offset_l1, embedding:
-# discriminative). Ignored by a model without an instance head.
-instance_loss:
-  weight: 1.0
-  name: null
+# The losses are nodes of the segmentor (docs/overview.md), set here for every model:
+# python train.py model.loss.name=focal +model.loss.gamma=2
+model:
+  loss:
+    name: cross_entropy   # or focal (+ gamma)
+    # null, a list of num_classes numbers, or inverse_frequency (1/sqrt(freq) over the training
+    # split): the default weighs the rare object classes up, so short runs do not settle on
+    # "all background" (the paper does not say; experiment=paper sets null)
+    class_weights: inverse_frequency
+    label_smoothing: null  # cross_entropy's option (null: its default, 0; focal takes gamma instead)
+  # the instance head's loss (model.instance_head; gmnn/training/instance_losses.py), added to
+  # the semantic loss times weight; name null: the head's own (offsets: offset_l1, embedding:
+  # discriminative). Ignored by a model without an instance head.
+  instance_loss:
+    weight: 1.0
+    name: null
 metrics:
   boundary: false       # boundary analysis during validation (always on in the report)
   boundary_px: 2.0

@@ -150,6 +150,24 @@ def merge(base: Any, override: Any) -> Any:
     return out
 
 
+def skeleton(entry: Any) -> Dict[str, Any]:
+    """The part names ``entry`` builds by default, as nodes: ``{key: {name: <its signature
+    default>, ...that part's own skeleton}}`` for each key of its ``NODES`` (key -> registry),
+    e.g. SegmentationNet's ``{backbone: {name: unet, mixer: {name: ccm}, ...}, head: {name: linear}}``.
+    A variant and its overrides merge over it, so a node given without a name (``up:
+    {weights: ...}``) updates the default part."""
+    out: Dict[str, Any] = {}
+    try:
+        params = inspect.signature(entry).parameters
+    except (TypeError, ValueError):
+        return out
+    for key, registry in getattr(entry, "NODES", {}).items():
+        default = params[key].default if key in params else None
+        if isinstance(default, str) and default in registry:
+            out[key] = {"name": default, **skeleton(registry.get(default))}
+    return out
+
+
 def check_external(cfg: Mapping[str, Any]) -> None:
     """Run the registered checkers of the nodes built above the models layer (the losses)."""
     for key, check in EXTERNAL_NODES.items():
@@ -157,5 +175,5 @@ def check_external(cfg: Mapping[str, Any]) -> None:
             check(cfg[key], here(key), cfg)
 
 
-__all__ = ["build", "construct", "merge", "split", "lookup", "check_keys", "nearest", "here", "at", "parameters",
+__all__ = ["build", "construct", "merge", "skeleton", "split", "lookup", "check_keys", "nearest", "here", "at", "parameters",
            "EXTERNAL_NODES", "check_external"]

@@ -21,7 +21,7 @@ from gmnn.models import eval_groups, nodes
 from gmnn.models import heads as _heads  # noqa: F401  (registers the head linear)
 from gmnn.models.instance_heads import build_instance_head
 from gmnn.models import unet as _unet  # noqa: F401  (registers the backbone unet)
-from gmnn.models.registries import BACKBONES, HEADS
+from gmnn.models.registries import BACKBONES, HEADS, INSTANCE_HEADS
 from gmnn.plain import to_plain
 from gmnn.schema import ConfigError
 
@@ -132,6 +132,7 @@ class SegmentationNet(EventModel):
     # gmnn.ops.amp); None: float32, the default. No config key: measured in docs/benchmarks.md
     # (issue 30) with benchmarks/switch_ab.py.
     autocast = None
+    NODES = {"backbone": BACKBONES, "head": HEADS, "instance_head": INSTANCE_HEADS}  # (nodes.skeleton)
 
     def __init__(self, name: str = "segmentation_net", num_classes: int = 16, in_channels: int = 0,
                  backbone: Any = "unet", head: Any = "linear", instance_head: Any = None, loss: Any = None,

@@ -159,6 +159,8 @@ class UNet(nn.Module):
     ``global`` (PointMixer's: features concatenated with a transform of their graph's mean).
     """
 
+    NODES = {"mixer": MIXERS, "down": DOWN, "up": UP}  # the arguments that are parts' nodes (nodes.skeleton)
+
     def __init__(self, in_channels: int, widths: Sequence[int] = (32, 64, 128, 256, 512),
                  enc_blocks: Sequence[int] = (0, 1, 1, 1, 1), dec_blocks: Sequence[int] = (1, 1, 1, 1, 0),
                  levels: Sequence[int] = (16, 32, 48, 64), weights: Optional[Sequence[float]] = None,

@@ -28,9 +28,6 @@ from gmnn.models.segmentation import SegmentationNet
 from gmnn.plain import to_plain
 from gmnn.schema import ConfigError
 
-# the segmentor's default parts (SegmentationNet's signature), the base of every variant
-PARTS = {"backbone": {"name": "unet"}, "head": {"name": "linear"}}
-
 # each variant's values, as nodes over the signature defaults (the paper's GMNN: docs/models.md)
 VARIANT_NODES: Dict[str, Dict[str, Any]] = {
     # the generic segmentor: every value its signature's (unet of ccm mixers, mix down, reuse up)
@@ -61,20 +58,28 @@ VARIANT_NODES: Dict[str, Dict[str, Any]] = {
 }
 
 
-def variant_config(name: str, **overrides: Any) -> Dict[str, Any]:
-    """The arguments of ``SegmentationNet`` for variant ``name`` with ``overrides`` (flat keys
+def variant_config(variant: str, /, **overrides: Any) -> Dict[str, Any]:
+    """The arguments of ``SegmentationNet`` for ``variant`` with ``overrides`` (flat keys
     moved into their nodes, then merged node by node)."""
-    if name not in VARIANT_NODES:
-        raise ConfigError(f"model: unknown variant {name!r}{nodes.nearest(name, list(VARIANT_NODES))}; "
+    if variant not in VARIANT_NODES:
+        raise ConfigError(f"model: unknown variant {variant!r}{nodes.nearest(variant, list(VARIANT_NODES))}; "
                           f"known: {', '.join(sorted(VARIANT_NODES))}")
     over = to_plain(overrides, nodes.here())
-    base = nodes.merge(dict(PARTS), copy.deepcopy(VARIANT_NODES[name]))
+    base = nodes.merge(nodes.skeleton(SegmentationNet), copy.deepcopy(VARIANT_NODES[variant]))
     return nodes.merge(base, to_nodes(over) if is_flat(over) else over)
 
 
 def build_variant(variant: str, /, **overrides: Any) -> SegmentationNet:
     """``SegmentationNet`` of ``variant`` with ``overrides`` (see :func:`variant_config`)."""
-    return SegmentationNet(**variant_config(variant, **overrides))
+    return call(SegmentationNet, variant_config(variant, **overrides))
+
+
+def call(cls: Callable, kwargs: Mapping[str, Any]) -> Any:
+    """``cls(**kwargs)`` for the node being built: its keys checked against ``cls``'s signature
+    (a class taking ``**kwargs``, such as the frame models, checks its own), its own errors as
+    one-line ConfigErrors (:func:`gmnn.models.nodes.construct`)."""
+    nodes.check_keys(cls, kwargs, nodes.here(), (), getattr(cls, "__name__", ""))
+    return nodes.construct(cls, nodes.here(), **kwargs)
 
 
 class VariantBuilder:
@@ -137,8 +142,8 @@ def resolve(model_cfg: Any) -> Tuple[Callable, Dict[str, Any]]:
     cfg.pop("_convert_", None)
     if isinstance(entry, VariantBuilder):
         return SegmentationNet, entry.config(**cfg)
-    if entry is SegmentationNet and is_flat(cfg):
-        return SegmentationNet, to_nodes(cfg)
+    if entry is SegmentationNet and is_flat(cfg):  # the flat layout (Python callers): over the default parts
+        return SegmentationNet, nodes.merge(nodes.skeleton(SegmentationNet), to_nodes(cfg))
     return entry, cfg
 
 
@@ -146,7 +151,7 @@ def build_model(model_cfg: Any, path: str = "model") -> Any:
     """The model of a config (``_target_`` + arguments): the one build path."""
     with nodes.at(path):
         cls, kwargs = resolve(model_cfg)
-        return nodes.construct(cls, path, **kwargs)
+        return call(cls, kwargs)
 
 
 def check_model_config(model_cfg: Any, path: str = "model") -> None:

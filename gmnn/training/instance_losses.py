@@ -100,6 +100,9 @@ def check_instance_loss_node(node: Any, where: str = "model.instance_loss",
     if not isinstance(node, Mapping):
         raise ConfigError(f"{where}: expected {{weight: 1.0, name: null | <one of {', '.join(INSTANCE_LOSSES.names())}>, "
                           f"...}}, got {node!r}")
+    weight = node.get("weight", 1.0)
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not weight >= 0:
+        raise ConfigError(f"{where}.weight: expected a number >= 0, got {weight!r}")
     name = node.get("name")
     head = (model_cfg or {}).get("instance_head")
     if name is None and isinstance(head, Mapping) and head.get("name") in INSTANCE_HEADS:

@@ -60,6 +60,7 @@ def validate_config(cfg: DictConfig) -> None:
     """Raise a clear error for a config that cannot train; cheap (builds no model or data)."""
     from gmnn.models import check_model_config
     from gmnn.registry import import_user_modules
+    from gmnn.training import instance_losses  # noqa: F401  (registers the check of model.instance_loss)
     from gmnn.training.losses import build_loss
     from gmnn.training.optim import check_optimizer_config, check_scheduler_config
 

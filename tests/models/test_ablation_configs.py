@@ -1,12 +1,13 @@
 """The ablation experiments: one multirun file per table, each job changing only what its row names."""
 
-import hydra
 import pytest
 import torch
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
+from gmnn.models import SegmentationNet, nodes
+from gmnn.models.variants import resolve
 from gmnn.training.config import compose
 
 from models_testutil import CONF, TINY, batch_of
@@ -28,11 +29,17 @@ def jobs(experiment):
 
 
 def model_cfg(overrides=()):
-    return OmegaConf.to_container(compose("train", list(overrides)).model, resolve=True)
+    """The model's arguments as the training builds them: the variant's nodes with the job's overrides."""
+    return resolve(compose("train", list(overrides)).model)[1]
 
 
 def built(cfg):
-    return hydra.utils.instantiate(OmegaConf.create({**cfg, **TINY}))
+    return SegmentationNet(**nodes.merge(cfg, {"backbone": {"widths": TINY["widths"]}, "head": {"hidden": TINY["head_hidden"]}}))
+
+
+def others(cfg, *backbone_keys):
+    """``cfg`` without the backbone's ``backbone_keys`` (what an ablation row may change)."""
+    return {**cfg, "backbone": {k: v for k, v in cfg["backbone"].items() if k not in backbone_keys}}
 
 
 def _transition_levels(model):
@@ -45,17 +52,17 @@ def _transition_levels(model):
 def test_table_v_rows_change_only_the_ccm_levels():
     default = model_cfg()
     rows = [model_cfg(job) for job in jobs("ablation_ksets")]
-    assert [r["levels"] for r in rows] == TABLE_V
+    assert [r["backbone"]["levels"] for r in rows] == TABLE_V
     ref = built(default)
     for row in rows:
-        assert row["weights"] == pytest.approx(DEFAULT_WEIGHTS)               # 0.1..0.4 in every row
-        # every other key is the default's (down_args / up_args spell the default levels out)
-        assert {k: v for k, v in row.items() if k not in ("levels", "down_args", "up_args")} == \
-            {k: v for k, v in default.items() if k not in ("levels", "down_args", "up_args")}
-        assert row["mixer_args"]["inter_k"] == default["mixer_args"]["inter_k"]
+        assert row["backbone"]["weights"] == pytest.approx(DEFAULT_WEIGHTS)   # 0.1..0.4 in every row
+        # every other key is the default's (the down / up nodes spell the default levels out)
+        assert others(row, "levels", "down", "up") == others(default, "levels", "down", "up")
+        assert {k: v for k, v in row["backbone"]["down"].items() if k not in ("levels", "weights")} == \
+            default["backbone"]["down"]
         model = built(row)
         blocks = [b.mixer for s in (*model.backbone.enc, *model.backbone.dec) for b in s]
-        assert all(m.intra.levels.levels == row["levels"] for m in blocks)
+        assert all(m.intra.levels.levels == row["backbone"]["levels"] for m in blocks)
         assert all(m.intra.levels.weight.tolist() == pytest.approx(DEFAULT_WEIGHTS) for m in blocks)
         assert _transition_levels(model) == _transition_levels(ref)              # down levels, up prior
     # the default's own row is the default model, parameter for parameter
@@ -70,14 +77,15 @@ def test_table_v_rows_change_only_the_ccm_levels():
 
 def test_table_iv_rows_are_16n_levels_up_to_112():
     rows = [model_cfg(job) for job in jobs("ablation_levels")]
-    assert [r["levels"] for r in rows] == TABLE_IV
+    assert [r["backbone"]["levels"] for r in rows] == TABLE_IV
     assert TABLE_IV[-1][-1] == 112 and TABLE_IV[0] == [16]                     # row 1: the "~ PointMixer" level
     ref = _transition_levels(built(model_cfg()))
     for row in rows:
-        assert row["weights"] is None                                            # proportional to k
+        assert row["backbone"]["weights"] is None                                # proportional to k
         model = built(row)
         w = model.backbone.dec[0][0].mixer.intra.levels.weight
-        torch.testing.assert_close(w, torch.tensor(row["levels"], dtype=w.dtype) / sum(row["levels"]))
+        lv = row["backbone"]["levels"]
+        torch.testing.assert_close(w, torch.tensor(lv, dtype=w.dtype) / sum(lv))
         assert _transition_levels(model) == ref
     four = built(rows[3]).backbone.dec[0][0].mixer.intra.levels.weight
     assert four.tolist() == pytest.approx(DEFAULT_WEIGHTS)
@@ -85,7 +93,7 @@ def test_table_iv_rows_are_16n_levels_up_to_112():
 
 def test_inter_set_ablation_selects_each_operator():
     rows = [model_cfg(job) for job in jobs("ablation_interset")]
-    assert [r["mixer_args"]["inter"] for r in rows] == ["edges", "summary", "none"]
+    assert [r["backbone"]["mixer"]["inter"] for r in rows] == ["edges", "summary", "none"]
     names = [type(built(r).backbone.dec[0][0].mixer.inter).__name__ for r in rows]
     assert names == ["EdgeInterSet", "InterSet", "NoneType"]
 
@@ -93,14 +101,13 @@ def test_inter_set_ablation_selects_each_operator():
 def test_value_position_ablation_switches_mixers_and_transitions_together():
     default = model_cfg()
     rows = [model_cfg(job) for job in jobs("ablation_values")]
-    assert [r["mixer_args"]["value_pos"] for r in rows] == [True, False]
+    assert [r["backbone"]["mixer"]["value_pos"] for r in rows] == [True, False]
     assert rows[0] == default                                                    # the default is its first row
     for row in rows:
-        assert {k: v for k, v in row.items() if k not in ("mixer_args", "down_args")} == \
-            {k: v for k, v in default.items() if k not in ("mixer_args", "down_args")}
+        assert others(row, "mixer", "down") == others(default, "mixer", "down")
         bb = built(row).backbone
         blocks = [b.mixer.intra for s in (*bb.enc, *bb.dec) for b in s]
-        on = row["mixer_args"]["value_pos"]
+        on = row["backbone"]["mixer"]["value_pos"]
         assert all((m.value_pos is not None) == on for m in blocks + [d.agg for d in bb.down])
 
 

@@ -241,6 +241,6 @@ def test_value_pos_fused_equals_reference_with_grads(inter):
 
 
 def test_value_pos_off_by_default_and_checked():
-    assert CCMMixer(16).intra.value_pos is None
+    assert CCMMixer(16, [16, 32, 48, 64]).intra.value_pos is None
     with pytest.raises(ValueError, match="value_pos"):
-        CCMMixer(16, value_pos="yes")
+        CCMMixer(16, [16, 32, 48, 64], value_pos="yes")

@@ -140,7 +140,7 @@ def test_variant_forward_backward_rebuild_and_tiny_windows(name):
         assert bool(torch.isfinite(m(tiny)).all()) and bool(torch.isfinite(m.predict(tiny)).all())
     ds = cls(num_classes=3, width=64, height=48, downsample=2, **SMALL[name])
     assert ds.predict(batch).shape == (500, 3)
-    with pytest.raises(ValueError, match="unknown argument"):
+    with pytest.raises(ValueError, match=r"^model\.num_class: unknown key of .*did you mean 'num_classes'"):
         cls(num_class=3)
 
 

@@ -28,7 +28,7 @@ def test_plugin_mixer_from_yaml_forward_and_backward():
     assert "mean_mixer" in MIXERS
     model = hydra.utils.instantiate(cfg)
     blocks = [m for m in model.modules() if type(m).__name__ == "MeanMixer"]
-    n_blocks = sum(GMNN.DEFAULTS["enc_blocks"]) + sum(GMNN.DEFAULTS["dec_blocks"])
+    n_blocks = sum(GMNN.DEFAULTS["backbone"]["enc_blocks"]) + sum(GMNN.DEFAULTS["backbone"]["dec_blocks"])
     assert len(blocks) == n_blocks
     out = model(batch_of(200, 100))
     out.sum().backward()
@@ -44,7 +44,7 @@ def test_plugin_score_network_inside_ccm():
     model = GMNN(**TINY, mixer_args={"score": "distance_score"},
                  down_args={"score": "distance_score"})
     scores = [m for m in model.modules() if type(m).__name__ == "DistanceScore"]
-    n_blocks = sum(GMNN.DEFAULTS["enc_blocks"]) + sum(GMNN.DEFAULTS["dec_blocks"])
+    n_blocks = sum(GMNN.DEFAULTS["backbone"]["enc_blocks"]) + sum(GMNN.DEFAULTS["backbone"]["dec_blocks"])
     assert len(scores) == n_blocks + 4     # blocks + transitions down
     model(batch_of(150)).sum().backward()
     assert all(s.a.grad is not None for s in scores)
@@ -62,7 +62,7 @@ def test_model_level_plugins_that_were_not_imported_are_a_clear_error():
 
 
 def test_unknown_plugin_mixer_lists_the_known_ones():
-    with pytest.raises(KeyError, match="registered mixer names: .*ccm"):
+    with pytest.raises(ValueError, match=r"^model\.backbone\.mixer\.name: unknown mixer 'not_registered'; registered mixer names: .*ccm"):
         GMNN(**TINY, mixer="not_registered")
 
 

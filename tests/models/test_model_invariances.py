@@ -132,8 +132,9 @@ def test_cpu_and_gpu_agree(cls):
 
 def test_gmnn_with_the_reference_ccm_everywhere_gives_the_same_outputs():
     fused = _eval_model(GMNN)
-    down = {**GMNN.DEFAULTS["down_args"], "impl": "reference"}  # value_pos as the default's
-    ref = GMNN(num_classes=6, **TINY, mixer="ccm_reference", down_args=down).double().eval()
+    # another mixer's node replaces the variant's (its keys are given again); down_args merge into the down node
+    ref = GMNN(num_classes=6, **TINY, mixer="ccm_reference", mixer_args={"value_pos": True},
+               down_args={"impl": "reference"}).double().eval()
     ref.load_state_dict(fused.state_dict(), strict=True)
     b = batch_of(260, 140, seed=11, dtype=torch.float64)
     with torch.no_grad():

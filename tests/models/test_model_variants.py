@@ -7,8 +7,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from gmnn.models import GMNN, GTNN, VARIANTS, PointMixerNet, SegmentationNet, count_parameters, variant_config
-from gmnn.models.variants import MODEL_CONFIGS as MODEL_CONF
+from gmnn.models import GMNN, GTNN, VARIANT_NODES, VARIANTS, PointMixerNet, SegmentationNet, count_parameters
+from gmnn.models import nodes
+from gmnn.models.registries import ALL as MODEL_REGISTRIES
 from gmnn.models.summary import format_breakdown, parameter_breakdown
 
 from models_testutil import TINY, batch_of, graph, model_yaml as _yaml, randomise_norms
@@ -57,7 +58,8 @@ def test_rebuild_from_primitive_config(cls):
 
 def test_hydra_containers_become_primitives():
     model = hydra.utils.instantiate(_yaml("gmnn", **TINY))
-    assert type(model.config["levels"]) is list and type(model.config["mixer_args"]) is dict
+    backbone = model.config["backbone"]
+    assert type(backbone["widths"]) is list and type(backbone["mixer"]) is dict and type(model.config["head"]) is dict
 
 
 def test_default_gmnn_size_is_near_the_papers():
@@ -89,7 +91,7 @@ def test_node_features_and_input_errors():
 
 @pytest.mark.parametrize("kwargs,match", [
     (dict(widths=[8]), "widths"), (dict(enc_blocks=[1, 1]), "enc_blocks"), (dict(num_classes=0), "num_classes"),
-    (dict(mixer="nope"), "unknown mixer 'nope'"), (dict(norm="group"), "norm"), (dict(norm=["batch"]), "norm"), (dict(bogus=1), "unknown argument"),
+    (dict(mixer="nope"), "unknown mixer 'nope'"), (dict(norm="group"), "norm"), (dict(norm=["batch"]), "norm"), (dict(bogus=1), r"^model\.bogus: unknown key of SegmentationNet"),
     (dict(widths=[12, 16, 16, 32, 32]), "share_planes"), (dict(plugins=["no_such_module_xyz"]), "plugin"),
     (dict(mid="pool"), "mid"), (dict(stage_levels=[[16], [16]]), "stage_levels"),
 ])
@@ -102,17 +104,46 @@ def test_segmentation_net_is_the_common_base():
     assert all(type(c(**TINY)) is SegmentationNet for c in CLASSES.values())
 
 
-def test_a_variant_is_its_config():
-    """Each value is written once: the variant's YAML sets only what differs from
-    segmentation_net.yaml, and the class has no defaults of its own."""
-    base = variant_config("segmentation_net")
-    for name in CLASSES:
-        own = OmegaConf.to_container(OmegaConf.load(MODEL_CONF / f"{name}.yaml"))
-        assert own.pop("defaults") == ["segmentation_net", "_self_"]
-        same = sorted(k for k, v in own.items() if k in base and v == base[k])
-        assert same == [], (name, same)
-        assert variant_config(name) == {**base, **own} | {
-            k: {**(base[k] or {}), **own[k]} for k in own if isinstance(own[k], dict)}  # null in the base: none
-    assert not hasattr(SegmentationNet, "DEFAULTS")
-    with pytest.raises(ValueError, match="missing argument.*a variant is a config"):
-        SegmentationNet(num_classes=3)
+def _defaults_written_twice(node, registry, where):
+    """Keys of a variant's node whose value is its part's signature default (written twice)."""
+    name = node["name"] if isinstance(node, dict) else node
+    entry = registry.get(name)
+    import inspect
+
+    params = inspect.signature(entry).parameters
+    out = []
+    for key, value in (node.items() if isinstance(node, dict) else []):
+        if key != "name" and key in params and params[key].default == value:
+            out.append(f"{where}.{key}")
+        child = {"mixer": "mixer", "down": "transition_down", "up": "transition_up"}.get(key)
+        if child and registry.kind == "backbone":
+            out += _defaults_written_twice(value, MODEL_REGISTRIES[child], f"{where}.{key}")
+    return out
+
+
+def test_a_variant_is_its_node_table():
+    """Each value is written once: a variant's table (gmnn.models.variants) sets only what differs
+    from its parts' signature defaults; its YAML names the builder and holds no part value."""
+    from omegaconf import OmegaConf
+
+    from models_testutil import CONF
+
+    for name, table in VARIANT_NODES.items():
+        assert _defaults_written_twice(table.get("backbone", "unet"), MODEL_REGISTRIES["backbone"], "backbone") == []
+        yaml = OmegaConf.to_container(OmegaConf.load(CONF / "model" / f"{name}.yaml"))
+        assert set(yaml) - {"_target_", "num_classes", "in_channels", "name", "backbone", "head", "instance_head"} == set()
+        if name != "segmentation_net":
+            assert yaml["_target_"] == f"gmnn.models.{CLASSES[name].__name__}" and set(yaml) == {
+                "_target_", "num_classes", "in_channels"}
+    assert type(SegmentationNet(num_classes=3)) is SegmentationNet  # the generic one: its signature's defaults
+
+
+def test_overrides_merge_node_by_node():
+    """A node without a name (or with the same) updates the variant's; one naming another part replaces it."""
+    cfg = GMNN.config(backbone={"mixer": {"inter_k": 16}, "widths": [8, 16, 16, 32, 32]})
+    assert cfg["backbone"]["mixer"] == {"name": "ccm", "value_pos": True, "inter_k": 16}
+    assert cfg["backbone"]["enc_blocks"] == [0, 1, 2, 4, 1] and cfg["backbone"]["widths"] == [8, 16, 16, 32, 32]
+    cfg = GMNN.config(backbone={"mixer": {"name": "pointmixer"}})
+    assert cfg["backbone"]["mixer"] == {"name": "pointmixer"}
+    assert GMNN.config(mixer_args={"inter_k": 16})["backbone"]["mixer"]["inter_k"] == 16  # the flat layout, converted
+    assert nodes.merge("linear", {"hidden": 8}) == {"name": "linear", "hidden": 8}

@@ -98,7 +98,7 @@ def _untrimmed(monkeypatch):
 def test_gmnn_on_short_graphs_trains_as_on_the_padded_maps(monkeypatch, mixer_args):
     # graphs of 40, 25 and 12 events: every resolution has fewer nodes per graph than k = 64
     torch.manual_seed(0)
-    args = {**GMNN.DEFAULTS["mixer_args"], **mixer_args}
+    args = dict(mixer_args)  # merged into the variant's mixer node
     trimmed = GMNN(num_classes=5, **TINY, mixer_args=args, instance_head=None).double()
     randomise_norms(trimmed)
     padded = copy.deepcopy(trimmed)

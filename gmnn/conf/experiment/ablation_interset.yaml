@@ -9,7 +9,12 @@
 defaults:
   - override /model: gmnn
 
+model:
+  backbone:
+    mixer:
+      inter: edges
+
 hydra:
   sweeper:
     params:
-      model.mixer_args.inter: edges,summary,none
+      model.backbone.mixer.inter: edges,summary,none

@@ -9,10 +9,13 @@ defaults:
   - override /model: gmnn
 
 model:
-  down_args:
-    value_pos: ${model.mixer_args.value_pos}
+  backbone:
+    mixer:
+      value_pos: true
+    down:
+      value_pos: ${model.backbone.mixer.value_pos}
 
 hydra:
   sweeper:
     params:
-      model.mixer_args.value_pos: true,false
+      model.backbone.mixer.value_pos: true,false

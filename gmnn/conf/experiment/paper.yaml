@@ -5,7 +5,7 @@
 # none), graphs of any size (no min_events drop), no augmentation, no schedule, no gradient
 # clipping, plain cross-entropy. Not stated by the paper, so ours: the loss (cross-entropy),
 # the epoch count. Anything beyond the paper is a named option on top, e.g.
-# data.augment.enabled=true, data.min_events=100, loss.class_weights=inverse_frequency,
+# data.augment.enabled=true, data.min_events=100, model.loss.class_weights=inverse_frequency,
 # scheduler.name=cosine, trainer.gradient_clip_val=1.0 (docs/training.md).
 #   python train.py experiment=paper data=esd data.root=/path/to/ESD
 optimizer:
@@ -14,9 +14,10 @@ optimizer:
   momentum: 0.9
   weight_decay: 0.0001
 scheduler: null
-loss:
-  name: cross_entropy
-  class_weights: null
+model:
+  loss:
+    name: cross_entropy
+    class_weights: null
 data:
   batch_size: 4
   window_ms: 100
