@@ -130,7 +130,7 @@ def main(argv=None) -> None:
 def compare(impls, n: int, repeats: int, inter_k) -> None:
     """The whole GMNN (``mixer_args.inter_k`` = inter_k), forward and training step, per impl."""
     torch.manual_seed(0)
-    model = GMNN(num_classes=16, mixer_args={**GMNN.DEFAULTS["mixer_args"], "inter_k": inter_k})
+    model = GMNN(num_classes=16, mixer_args={"inter_k": inter_k})  # merged into the variant's mixer node
     seq = graph(n, 1)          # models_bench's graphs and baseline
     kd_query = kdtree_query(seq.pos)
     train = Batch.from_data_list([graph(n // 2, 100 + i) for i in range(4)])

@@ -122,11 +122,10 @@ def build(name):
     torch.manual_seed(0)
     if not pairs:
         return VARIANTS[base](num_classes=16)
-    defaults = getattr(VARIANTS[base], "DEFAULTS", {})
-    if defaults.get("mixer_args") is None:
-        raise SystemExit(f"--variants: {base!r} has no mixer_args to change ({name!r})")
-    args = {g: {**(defaults.get(g) or {}), **e} for g, e in extra.items() if e}
-    return VARIANTS[base](num_classes=16, **args)
+    if not isinstance(getattr(VARIANTS[base], "DEFAULTS", None), dict):
+        raise SystemExit(f"--variants: {base!r} has no mixer node to change ({name!r})")
+    # the flat mixer_args / down_args merge into the variant's mixer / down nodes (gmnn.models.convert)
+    return VARIANTS[base](num_classes=16, **{g: e for g, e in extra.items() if e})
 
 
 def kdtree_query(pos: torch.Tensor):

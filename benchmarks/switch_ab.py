@@ -3,7 +3,7 @@
     python benchmarks/switch_ab.py gmnn.models.neighbourhood:Neighbourhood.trim=true,false
     python benchmarks/switch_ab.py gmnn.models.mixers:CCMMixer.edge_impl=auto,grouped --rounds 6
     python benchmarks/switch_ab.py gmnn.models.neighbourhood:Neighbourhood.trim=true,false --block 256,31,4
-    python benchmarks/switch_ab.py gmnn.models.neighbourhood:Neighbourhood.trim=true,false -- model.mixer_args.inter_k=16
+    python benchmarks/switch_ab.py gmnn.models.neighbourhood:Neighbourhood.trim=true,false -- ++model.backbone.mixer.inter_k=16
     python benchmarks/switch_ab.py gmnn.models.unet:MixerBlock.compile_from=none,256 --bench 10000
 
 The implementation switches (``Neighbourhood.trim``, ``CCMMixer.edge_impl``,

@@ -1,7 +1,7 @@
 """Where a training run's time goes: the per-stage table on the run's own batches.
 
     python benchmarks/train_profile.py                       # the default run (conf/train.yaml)
-    python benchmarks/train_profile.py data=synthetic model.mixer_args.inter_k=16
+    python benchmarks/train_profile.py data=synthetic ++model.backbone.mixer.inter_k=16
     python benchmarks/train_profile.py --batches 8 --repeats 3 model=pointmixer
 
 Positional arguments are Hydra overrides of conf/train.yaml, so model, data and loss are

@@ -71,13 +71,12 @@ def environment_info() -> dict:
 
 def print_parameters(models: List[str]) -> None:
     """Per-stage parameter counts of the model configs ``models`` (default: all of conf/model/)."""
-    from hydra.utils import instantiate
-
+    from gmnn.models import build_model
     from gmnn.models.summary import format_breakdown
     from gmnn.training.config import CONFIG_DIR, compose
 
     for name in models or sorted(p.stem for p in (CONFIG_DIR / "model").glob("*.yaml")):
-        model = instantiate(compose("train", ["data=synthetic", f"model={name}"]).model)  # the 16 ESD classes
+        model = build_model(compose("train", ["data=synthetic", f"model={name}"]).model)  # the 16 ESD classes
         print(f"## {name} ({type(model).__name__})")
         print(format_breakdown(model))
         print()

@@ -46,17 +46,16 @@ def test_operators_md_mixer_plugin_is_selected_from_yaml_and_trains(tmp_path, mo
     that mixer, and the gradient reaches them."""
     import sys
 
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
     from torch_geometric.data import Batch, Data
 
+    from gmnn.models import GMNN, build_model, check_model_config
     from gmnn.models.registries import MIXERS
     from gmnn.registry import import_user_modules
     from gmnn.training.config import CONFIG_DIR, compose
 
     code = _block_with("operators.md", "@MIXERS.register", "python")
     name = re.search(r'@MIXERS.register\("(\w+)"\)', code).group(1)
-    yaml_text = _block_with("operators.md", f"mixer: {name}", "yaml")
+    yaml_text = _block_with("operators.md", f"name: {name}", "yaml")
     (tmp_path / "my_mixers.py").write_text(code)
     conf = tmp_path / "conf"
     shutil.copytree(CONFIG_DIR, conf)
@@ -64,12 +63,14 @@ def test_operators_md_mixer_plugin_is_selected_from_yaml_and_trains(tmp_path, mo
     monkeypatch.syspath_prepend(str(tmp_path))
     try:
         cfg = compose("train", ["model=my_gmnn", "plugins=[my_mixers]", "data=synthetic",
-                                "model.widths=[8,16,16,32,32]", "model.head_hidden=8"], config_dir=conf)
+                                "++model.backbone.widths=[8,16,16,32,32]", "++model.head.hidden=8"], config_dir=conf)
         import_user_modules(list(cfg.plugins))  # what every entry point does before building
-        assert name in MIXERS and cfg.model.mixer == name and cfg.model.mixer_args.k == 8
-        model = instantiate(OmegaConf.to_container(cfg.model, resolve=True))
+        assert name in MIXERS and cfg.model.backbone.mixer.name == name and cfg.model.backbone.mixer.k == 8
+        check_model_config(cfg.model)  # what train.py checks before a run folder is made
+        model = build_model(cfg.model)
         mixers = [m for m in model.modules() if type(m).__name__ == "NearestMean"]
-        assert len(mixers) == sum(cfg.model.enc_blocks) + sum(cfg.model.dec_blocks) and mixers[0].k_max == 8
+        table = GMNN.DEFAULTS["backbone"]
+        assert len(mixers) == sum(table["enc_blocks"]) + sum(table["dec_blocks"]) and mixers[0].k_max == 8
         g = torch.Generator().manual_seed(0)
         batch = Batch.from_data_list([Data(pos=torch.rand(300, 3, generator=g)) for _ in range(2)])
         out = model(batch)

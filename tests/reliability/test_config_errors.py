@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from gmnn.models import check_model_config
 from gmnn.schema import ConfigError, check_config, uncovered
 from gmnn.training.config import compose
 from gmnn.training.train import validate_config
@@ -21,8 +22,18 @@ BAD = [
     ("data.subsample=newest", r"^data\.subsample: expected one of 'recent', 'uniform', got 'newest'$"),
     ("data.augment.flip_x_p=2", r"^data\.augment\.flip_x_p: expected a number >= 0 and <= 1, got 2$"),
     ("data.batch_size=0", r"^data\.batch_size: expected an integer >= 1, got 0$"),
-    ("model.widths=[32,-64]", r"^model\.widths: expected a non-empty list of \(an integer >= 1\), got \[32, -64\]$"),
-    ("model.ratio=0", r"^model\.ratio: expected a number > 0 and <= 1, got 0$"),
+    # the model's nodes: gmnn.models.check_model_config (issue 31)
+    ("++model.backbone.widths=[32,-64]", r"^model\.backbone: widths: expected 2 integers >= 1, got \[32, -64\]$"),
+    ("++model.ratio=0", r"^model\.backbone\.down: ratio: expected a number in \(0, 1\], got 0$"),
+    ("++model.backbone.mixer.inter_kk=16",
+     r"^model\.backbone\.mixer\.inter_kk: unknown key of mixer 'ccm'; did you mean 'inter_k'\? \(its keys: .*inter_k.*\)$"),
+    ("++model.mixer_args.inter_kk=16", r"^model\.backbone\.mixer\.inter_kk: unknown key of mixer 'ccm'; did you mean 'inter_k'\?"),
+    ("++model.backbone.mixer.name=no_such_mixer", r"^model\.backbone\.mixer\.name: unknown mixer 'no_such_mixer'; registered"),
+    ("++model.head.hiden=8", r"^model\.head\.hiden: unknown key of head 'linear'; did you mean 'hidden'\?"),
+    ("model.loss.name=dice", r"^model\.loss\.name: unknown loss 'dice'; registered loss names: cross_entropy, focal$"),
+    ("+model.loss.gama=2", r"^model\.loss\.gama: unknown key of loss 'cross_entropy' \(its keys: label_smoothing\)$"),
+    ("model.instance_loss.weight=-1", r"^model\.instance_loss\.weight: expected a number >= 0, got -1$"),
+    ("+loss.name=focal", r"^loss: the losses are nodes of the model now: write model\.loss\.<key>=\.\.\."),
     ("trainer.max_epochs=ten", r"^trainer\.max_epochs: expected an integer >= -1 or null, got 'ten'$"),
     ("optimizer.lr=-0.1", r"^optimizer\.lr: expected a finite number > 0, got -0\.1$"),
     ("evaluate=maybe", r"^evaluate: expected true or false, got 'maybe'$"),
@@ -46,8 +57,11 @@ def test_bad_values_are_named_before_anything_is_built(override, match, tmp_path
 ])
 def test_every_key_of_conf_has_a_schema_entry_and_its_default_fits(name, overrides):
     cfg = compose(name, overrides + (["output_dir=x"] if name == "train" else []))
-    assert uncovered(cfg, name) == [], "add these keys to gmnn/schema.py"
+    # the model section is checked node by node against its parts' signatures (gmnn.models.check_model_config)
+    assert [k for k in uncovered(cfg, name) if not k.startswith("model")] == [], "add these keys to gmnn/schema.py"
     check_config(cfg, name)
+    if name == "train":
+        check_model_config(cfg.model)
 
 
 def test_predict_and_eval_values_are_checked_too(tmp_path):
@@ -72,6 +86,12 @@ def test_train_py_prints_one_line_exits_2_and_leaves_no_folder(tmp_path):
     assert r.stderr.strip().splitlines()[-1] == "train.py: error: data.n_max: expected an integer >= 1, got 'abc'"
     assert "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []  # no outputs/<day>/<time>/ left behind
+    # a misspelt model key (issue 31): trained to the end with the default before; now one line, exit 2
+    r = _train_py(["++model.backbone.mixer.inter_kk=16"], tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip().splitlines()[-1].startswith(
+        "train.py: error: model.backbone.mixer.inter_kk: unknown key of mixer 'ccm'; did you mean 'inter_k'?")
+    assert "Traceback" not in r.stderr and list(tmp_path.iterdir()) == []
     # a run folder that is taken is a user's mistake too: named, one line, the run untouched
     run = tmp_path / "old_run"
     (run / "checkpoints").mkdir(parents=True)

@@ -141,9 +141,10 @@ def test_bad_data_roots(tmp_path):
     [
         ("optimizer.name=lion", ValueError, "unknown optimizer 'lion'"),
         ("scheduler.name=poly", ValueError, "unknown scheduler 'poly'"),
-        ("loss.name=dice", ValueError, "unknown loss 'dice'"),
+        ("model.loss.name=dice", ValueError, r"^model\.loss\.name: unknown loss 'dice'"),
+        ("+loss.name=focal", ValueError, r"^loss: the losses are nodes of the model now: write model\.loss"),
         ("seed=abc", ValueError, "seed"),
-        ("model._target_=gmnn.models.NoSuchNet", ValueError, r"model\._target_.*cannot be imported"),
+        ("model._target_=gmnn.models.NoSuchNet", ValueError, r"^model\._target_: 'gmnn\.models\.NoSuchNet' is not a registered model"),
         ("+plugins=[no_such_plugin_module]", ImportError, "no_such_plugin_module"),
     ],
 )

@@ -151,7 +151,7 @@ def test_evaluate_compares_runs_side_by_side(tiny_runs):
 @pytest.mark.parametrize(
     "override, match",
     [
-        ("model.mixer=no_such_mixer", "unknown mixer 'no_such_mixer'"),
+        ("++model.backbone.mixer.name=no_such_mixer", "unknown mixer 'no_such_mixer'"),
         ("data.source=no_such_source", "data.source: expected one of"),
     ],
 )
