@@ -122,6 +122,8 @@ def upgrade_stored(config: Mapping[str, Any]) -> Dict[str, Any]:
     config = dict(config)
     target = config.get("_target_")
     variant: Optional[str] = LEGACY_TARGETS.get(str(target))
+    if variant is not None and ("backbone" in config or "head" in config):
+        return config  # the node layout under a variant builder: the builder merges it over its table
     if variant is None and not (target == NODE_TARGET and is_flat(config)):
         return config
     args = {k: v for k, v in config.items() if k != "_target_"}

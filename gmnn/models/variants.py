@@ -58,6 +58,9 @@ VARIANT_NODES: Dict[str, Dict[str, Any]] = {
 }
 
 
+LOSS_KEYS = ("loss", "instance_loss")  # the segmentor's nodes that the training builds
+
+
 def variant_config(variant: str, /, **overrides: Any) -> Dict[str, Any]:
     """The arguments of ``SegmentationNet`` for ``variant`` with ``overrides`` (flat keys
     moved into their nodes, then merged node by node)."""
@@ -144,7 +147,9 @@ def resolve(model_cfg: Any) -> Tuple[Callable, Dict[str, Any]]:
         return SegmentationNet, entry.config(**cfg)
     if entry is SegmentationNet and is_flat(cfg):  # the flat layout (Python callers): over the default parts
         return SegmentationNet, nodes.merge(nodes.skeleton(SegmentationNet), to_nodes(cfg))
-    return entry, cfg
+    names, var_kw = nodes.parameters(entry)
+    # a model class of one's own that does not keep the loss nodes: they stay the training's alone
+    return entry, {k: v for k, v in cfg.items() if var_kw or k in names or k not in LOSS_KEYS}
 
 
 def build_model(model_cfg: Any, path: str = "model") -> Any:
@@ -157,12 +162,20 @@ def build_model(model_cfg: Any, path: str = "model") -> Any:
 def check_model_config(model_cfg: Any, path: str = "model") -> None:
     """Check a whole model config (every node's keys against its part's signature, every
     value by its part's own checks) by building it on the meta device: no tensor storage,
-    a few milliseconds. Raises :class:`gmnn.schema.ConfigError` (one line, the key's full
-    path, the nearest valid key)."""
+    about 0.1 s for GMNN. Raises :class:`gmnn.schema.ConfigError` (one line, the key's full
+    path, the nearest valid key). A registered model class of one's own (not a gmnn model)
+    is not built: its keys are checked against its signature."""
     import torch
 
-    with torch.device("meta"):
-        build_model(model_cfg, path)
+    from gmnn.models.segmentation import EventModel
+
+    with nodes.at(path):
+        cls, kwargs = resolve(model_cfg)
+        if not (isinstance(cls, type) and issubclass(cls, EventModel)):  # a model class of one's own: its keys
+            nodes.check_keys(cls, kwargs, nodes.here(), (), getattr(cls, "__name__", ""))
+            return
+        with torch.device("meta"):  # gmnn's models build there (their parts are checked as they are built)
+            call(cls, kwargs)
 
 
 def stored_config(model: Any) -> Dict[str, Any]:
@@ -170,5 +183,5 @@ def stored_config(model: Any) -> Dict[str, Any]:
     return {"_target_": target_of(type(model)), **model.get_config()}
 
 
-__all__ = ["VARIANT_NODES", "build_variant", "variant_config", "VariantBuilder", "GMNN", "PointMixerNet", "GTNN",
+__all__ = ["VARIANT_NODES", "LOSS_KEYS", "build_variant", "variant_config", "VariantBuilder", "GMNN", "PointMixerNet", "GTNN",
            "build_model", "check_model_config", "resolve", "registered", "stored_config", "target_of"]

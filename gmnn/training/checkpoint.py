@@ -170,6 +170,8 @@ def stored_class(config: Any, registry, what: str, path: PathLike) -> Tuple[type
     if registry is MODELS:  # the flat layout of older checkpoints -> nodes (gmnn.models.convert)
         from gmnn.models import upgrade_stored
 
+        _check_stored_values({k: v for k, v in config.items() if not (k.startswith("_") and k.endswith("_"))},
+                             f"checkpoint {str(path)!r}: {what} config")  # named as stored, before converting
         config = upgrade_stored(config)
     target = config["_target_"]
     kwargs = {}

@@ -135,10 +135,19 @@ class SegmentationModule(pl.LightningModule):
         check_optimizer_config(optimizer)
         check_scheduler_config(scheduler)
         from gmnn.models import build_model, stored_config
+        from gmnn.models.variants import LOSS_KEYS
 
         # the plugins were imported once by the entry point (validate_config); kept here for the record
         self.model = build_model(model)
-        stored = stored_config(self.model)  # the whole config: the variant's nodes with the overrides
+        # the whole config (the variant's nodes with the overrides); a model class of one's own without
+        # get_config keeps the given one, and its loss nodes only when it takes them
+        if hasattr(self.model, "get_config"):
+            stored = stored_config(self.model)
+        else:
+            from gmnn.models.variants import resolve
+
+            stored = {"_target_": model["_target_"], **resolve(model)[1]}
+        losses = {k: stored.get(k, model.get(k)) for k in LOSS_KEYS}
         self.save_hyperparameters(
             {
                 "model": stored,
@@ -151,9 +160,9 @@ class SegmentationModule(pl.LightningModule):
                 "plugins": _primitive(list(plugins or []), "plugins"),
             }
         )
-        self.criterion = build_loss(stored.get("loss"), self.hparams.num_classes)
+        self.criterion = build_loss(losses["loss"], self.hparams.num_classes)
         # None for a model without an instance head (the loss is then the semantic one alone)
-        self.instance_criterion = build_instance_loss(self.model, stored.get("instance_loss"))
+        self.instance_criterion = build_instance_loss(self.model, losses["instance_loss"])
         mopts = dict(self.hparams.metrics)
         unknown = sorted(set(mopts) - {"boundary", "boundary_px", "boundary_close_px", "include_background"})
         if unknown:

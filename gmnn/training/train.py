@@ -131,7 +131,7 @@ def check_resume_checkpoint(path: str, variant: str, cfg: DictConfig) -> None:
     # the classes both build (a variant builder, gmnn.models.GMNN, builds a SegmentationNet, as
     # does a stored config of the flat layout); check_variant has matched the variants
     built = target_of(resolve(cfg.model)[0])
-    stored = str(upgrade_stored(info["model_config"]).get("_target_"))
+    stored = target_of(resolve(upgrade_stored(info["model_config"]))[0])
     if stored != built:
         raise ValueError(f"ckpt_path: {path!r} holds a model of class {stored!r}, but the config builds {built!r}")
     if "export" in (ckpt.get("gmnn") or {}):  # written by gmnn.training.export; Lightning said "Missing key(s) criterion.weight"

@@ -172,10 +172,12 @@ def test_registered_models_still_load(tmp_path, target):
     configs (gmnn.models.GMNN: its stored arguments, without ``name``) rebuild the same net."""
     from gmnn.models import GMNN, SegmentationNet
 
-    model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], enc_blocks=[0, 1, 1, 1, 1], levels=[4, 8], weights=[0.5, 0.5])
+    small = dict(num_classes=2, widths=[8, 8, 8, 8, 8], enc_blocks=[0, 1, 1, 1, 1], levels=[4, 8], weights=[0.5, 0.5])
+    model = GMNN(**small)
     stored = model.get_config()
-    if target == "gmnn.models.GMNN":  # what the class wrote: no name, plugins in the model config
-        stored = {k: v for k, v in stored.items() if k != "name"} | {"plugins": []}
+    if target == "gmnn.models.GMNN":  # what the class wrote: flat arguments, no name, plugins; no instance head then
+        model = GMNN(**small, instance_head=None)
+        stored = small | {"plugins": []}
     path = write_checkpoint(tmp_path / "g.ckpt", model, target, stored, 2)
     back, info = load_model(path, expected_variant="gmnn")
     assert type(back) is SegmentationNet and info["variant"] == "gmnn" and back.config["name"] == "gmnn"
@@ -189,29 +191,33 @@ def test_a_run_of_a_variant_class_checkpoint_resumes_with_todays_config(tmp_path
     from gmnn.models import GMNN
     from gmnn.training.train import check_resume_checkpoint
 
-    model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5])
-    stored = {k: v for k, v in model.get_config().items() if k != "name"}
-    path = write_checkpoint(tmp_path / "old.ckpt", model, "gmnn.models.GMNN", stored, 2)
+    small = dict(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5])
+    model = GMNN(**small, instance_head=None)  # the variant classes predate the instance heads
+    path = write_checkpoint(tmp_path / "old.ckpt", model, "gmnn.models.GMNN", small, 2)
     today = OmegaConf.create({"model": {"_target_": "gmnn.models.SegmentationNet", "name": "gmnn"}})
     check_resume_checkpoint(str(path), "gmnn", today)  # the same SegmentationNet: accepted
     with pytest.raises(ValueError, match="holds a 'gmnn' model, but a 'gtnn' model"):
         check_resume_checkpoint(str(path), "gtnn", today)
-    with pytest.raises(ValueError, match="holds a model of class 'gmnn.models.GMNN'"):
+    with pytest.raises(ValueError, match="holds a model of class 'gmnn.models.SegmentationNet', but the config builds "
+                                         "'gmnn.models.EVSegNet'"):
         check_resume_checkpoint(str(path), "gmnn", OmegaConf.create({"model": {"_target_": "gmnn.models.EVSegNet"}}))
 
 
 def test_the_packaged_checkpoint_is_todays_default_gmnn():
-    from gmnn.models import SegmentationNet, variant_config
+    from gmnn.models import GMNN, SegmentationNet
     from gmnn.pretrained import pretrained_path
     from gmnn.training.checkpoint import checkpoint_info, read_checkpoint
 
     path = pretrained_path()
     assert checkpoint_info(read_checkpoint(path), path)["model_config"]["_target_"] == "gmnn.models.SegmentationNet"
-    model, info = load_model(path)
+    model, info = load_model(path)  # its flat config, converted to nodes (gmnn.models.convert)
     assert type(model) is SegmentationNet and info["variant"] == "gmnn" and model.config["name"] == "gmnn"
-    default = variant_config("gmnn")
-    for key in ("widths", "enc_blocks", "dec_blocks", "levels", "weights", "mixer_args", "down_args", "down", "up"):
-        assert model.config[key] == default[key], key
+    table = GMNN.DEFAULTS["backbone"]
+    for key in ("enc_blocks", "dec_blocks", "weights"):
+        assert model.config["backbone"][key] == table[key], key
+    assert model.config["backbone"]["mixer"]["value_pos"] is True and model.config["backbone"]["down"]["value_pos"] is True
+    today = GMNN(num_classes=2, instance_head=None)  # the packaged file predates the instance head
+    assert {k: v.shape for k, v in model.state_dict().items()} == {k: v.shape for k, v in today.state_dict().items()}
     assert model.backbone.enc[1][0].mixer.intra.value_pos is not None
 
 
@@ -219,15 +225,18 @@ def test_a_checkpoint_from_before_value_pos_loads_without_it(tmp_path):
     """Stored configs of runs before the position embedding of the values name no value_pos:
     they rebuild as they were trained (off), weights and all, not with today's default."""
     from gmnn.models import GMNN
+    from gmnn.models.convert import FLAT_BASE, FLAT_VARIANTS
 
     old = {"inter": "edges", "inter_k": None, "score": "ccm"}
-    model = GMNN(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5], mixer_args=old,
-                 down_args={})
+    small = dict(num_classes=2, widths=[8, 8, 8, 8, 8], levels=[4, 8], weights=[0.5, 0.5], mixer_args=old, down_args={})
+    # today's overrides merge into the variant's nodes: value_pos off is said explicitly here
+    model = GMNN(**small | {"mixer_args": {**old, "value_pos": False}, "down_args": {"value_pos": False}},
+                 instance_head=None)
     assert model.backbone.enc[1][0].mixer.intra.value_pos is None
     for target in ("gmnn.models.SegmentationNet", "gmnn.models.GMNN"):
-        stored = model.get_config()
-        if target == "gmnn.models.GMNN":
-            stored = {k: v for k, v in stored.items() if k != "name"} | {"plugins": []}
+        # the flat layout as each wrote it: SegmentationNet every argument, the variant class its own
+        stored = {**FLAT_BASE, **FLAT_VARIANTS["gmnn"], **small} if target.endswith("SegmentationNet") else \
+            small | {"plugins": []}
         back, _ = load_model(write_checkpoint(tmp_path / "old.ckpt", model, target, stored, 2))
         assert back.backbone.enc[1][0].mixer.intra.value_pos is None and back.backbone.down[0].agg.value_pos is None
         for k, v in model.state_dict().items():
