@@ -114,10 +114,11 @@ GTNN = VariantBuilder("gtnn", "GTNN")
 
 def target_of(obj: Any) -> str:
     """The ``_target_`` naming a registered model class or builder (``gmnn.models.GMNN``)."""
-    import gmnn.models
+    import sys
 
+    package = sys.modules.get("gmnn.models")  # the package that imports this module (no import back: no cycle)
     name = getattr(obj, "__name__", "")
-    if getattr(gmnn.models, name, None) is obj or isinstance(obj, VariantBuilder):
+    if getattr(package, name, None) is obj or isinstance(obj, VariantBuilder):
         return f"gmnn.models.{name}"
     return f"{obj.__module__}.{obj.__qualname__}"
 
