@@ -123,13 +123,36 @@ def target_of(obj: Any) -> str:
     return f"{obj.__module__}.{obj.__qualname__}"
 
 
+def _import_module_of(target: str) -> bool:
+    """Import the module a live config's ``_target_`` names, as Hydra would (its import registers
+    the class); True if one was imported. Checkpoints never get here with an unregistered class:
+    :func:`gmnn.training.checkpoint.stored_class` refuses it first, importing nothing."""
+    import importlib
+    import sys
+
+    parts = target.split(".")
+    for i in range(len(parts) - 1, 0, -1):
+        name = ".".join(parts[:i])
+        if name in sys.modules:
+            return False
+        try:
+            importlib.import_module(name)
+            return True
+        except ImportError:
+            continue
+    return False
+
+
 def registered(target: Any) -> Any:
     """The entry of :data:`gmnn.registry.MODELS` that ``target`` names, else a ConfigError."""
     from gmnn.registry import MODELS
 
-    for _, obj in MODELS.items():
-        if target_of(obj) == target:
-            return obj
+    for attempt in range(2):
+        for _, obj in MODELS.items():
+            if target_of(obj) == target:
+                return obj
+        if attempt == 0 and not _import_module_of(str(target)):
+            break
     known = [target_of(o) for _, o in MODELS.items()]
     raise ConfigError(f"{nodes.here('_target_')}: {target!r} is not a registered model{nodes.nearest(str(target), known)}; "
                       f"registered: {', '.join(sorted(set(known)))} (a model of your own: "

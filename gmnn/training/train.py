@@ -125,13 +125,16 @@ def check_resume_checkpoint(path: str, variant: str, cfg: DictConfig) -> None:
     if bad is not None:  # a resumed run would train on NaN from its first step
         raise ValueError(f"ckpt_path: {path!r}: weight {bad!r} holds NaN or inf (the run that wrote it diverged); "
                          "resume from an earlier checkpoint")
-    from gmnn.models import upgrade_stored
-    from gmnn.models.variants import resolve, target_of
+    from gmnn.models.variants import VariantBuilder, resolve, target_of
+    from gmnn.registry import MODELS
+    from gmnn.training.checkpoint import stored_class
 
     # the classes both build (a variant builder, gmnn.models.GMNN, builds a SegmentationNet, as
-    # does a stored config of the flat layout); check_variant has matched the variants
+    # does a stored config of the flat layout); check_variant has matched the variants. The
+    # stored class is looked up among registered ones only (a checkpoint imports nothing)
     built = target_of(resolve(cfg.model)[0])
-    stored = target_of(resolve(upgrade_stored(info["model_config"]))[0])
+    cls = stored_class(info["model_config"], MODELS, "model", path)[0]
+    stored = target_of(resolve({"_target_": target_of(cls)})[0] if isinstance(cls, VariantBuilder) else cls)
     if stored != built:
         raise ValueError(f"ckpt_path: {path!r} holds a model of class {stored!r}, but the config builds {built!r}")
     if "export" in (ckpt.get("gmnn") or {}):  # written by gmnn.training.export; Lightning said "Missing key(s) criterion.weight"

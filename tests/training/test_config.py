@@ -66,9 +66,10 @@ def assert_papers_recipe(cfg):
     assert opt == {"name": "sgd", "lr": 0.001, "momentum": 0.9, "weight_decay": 1e-4}
     assert cfg.scheduler is None
     # label_smoothing null: the registered loss's own default, which is no smoothing
-    assert OmegaConf.to_container(cfg.loss) == {"name": "cross_entropy", "class_weights": None, "label_smoothing": None}
+    loss = OmegaConf.to_container(cfg.model.loss)  # the segmentor's loss node (issue 31)
+    assert loss == {"name": "cross_entropy", "class_weights": None, "label_smoothing": None}
     assert inspect.signature(LOSSES.get("cross_entropy")).parameters["label_smoothing"].default == 0.0
-    assert build_loss(OmegaConf.to_container(cfg.loss), 16).options == {}
+    assert build_loss(loss, 16).options == {}
     d = cfg.data
     assert (d.batch_size, d.window_ms, d.stride_ms, d.n_max, d.subsample) == (4, 100, None, 10000, "recent")
     assert d.use_polarity is False  # the paper drops polarity from the node features
@@ -96,8 +97,8 @@ def test_esd_data_defaults_are_the_papers(esd_root):
     assert esd_file.effective_subsets == 4 and esd_file.augment.enabled is False and esd_file.min_events <= 1
     # data=esd brings the paper's optimisation (conf/recipe/esd.yaml), the same as experiment=paper
     paper = compose("train", ["experiment=paper", "output_dir=x"])
-    for key in ("optimizer", "loss"):
-        assert OmegaConf.to_container(cfg[key]) == OmegaConf.to_container(paper[key]), key
+    for key in ("optimizer", "model.loss"):
+        assert OmegaConf.to_container(OmegaConf.select(cfg, key)) == OmegaConf.to_container(OmegaConf.select(paper, key)), key
     assert cfg.optimizer.name == "sgd" and cfg.scheduler is None
     both = compose("train", ["data=esd", f"data.root={esd_root}", "experiment=paper", "output_dir=x"])
     assert OmegaConf.to_container(both.optimizer) == OmegaConf.to_container(cfg.optimizer)
