@@ -18,6 +18,15 @@ FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "legacy_models.pt"
 CASES = torch.load(FIXTURE, weights_only=True)
 
 
+@pytest.fixture(autouse=True)
+def operator_path(monkeypatch):
+    """The fixtures were written by the operator path: bit-equality holds on that path (the block
+    kernel equals it to rounding, float64 to 1e-9: tests/ops/test_ccm_edges.py)."""
+    from gmnn.models.mixers import CCMMixer
+
+    monkeypatch.setattr(CCMMixer, "block_impl", "ops")
+
+
 @pytest.mark.parametrize("case", [k for k in CASES if k != "packaged"])
 def test_old_models_rebuild_with_the_same_outputs(case):
     old = CASES[case]
