@@ -54,9 +54,9 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
+from gmnn.config.report import BOUNDARY_CLOSE_PX, BOUNDARY_PX  # written once, with the report's settings
+
 IGNORE_INDEX = -1
-BOUNDARY_PX = 2.0
-BOUNDARY_CLOSE_PX = 3.0
 MATCHING = ("none", "hungarian")
 
 

@@ -1,141 +1,26 @@
-"""Types and ranges of every config key, checked before anything is built.
+"""The model and loss sections until they are nodes: types and ranges of the free-form
+``model``, ``loss`` and ``instance_loss`` sections of a composed ``train`` config.
 
-:func:`check_config` walks a composed config (``train``, ``eval`` or ``predict``) and
-raises :class:`ConfigError` on the first value that does not fit its key's entry here:
-one line naming the key, the value and what is expected
-(``data.n_max: expected an integer >= 1, got 'abc'``). The entry points print that line
-and exit with status 2 (docs/reliability.md).
-
-Adding a key: add one line to :data:`TRAIN` (or ``EVAL``/``PREDICT``, or :data:`COMMON`
-for keys several configs share), ``"section.key": spec``; ``*`` matches one path
-segment (``logger.*.save_dir``). tests/reliability/test_config_errors.py fails for a
-key of conf/ that has no entry. Keys without an entry (``+trainer.profiler=simple``)
-are left to whatever they are given to.
+Every other section is a dataclass of :mod:`gmnn.config` (keys, types, defaults and ranges
+written once; Hydra refuses an unknown key). These three are free-form there, because a
+model config's keys depend on the model (``conf/model/*.yaml``), so their keys are checked
+here, one entry per key, ``"section.key": spec`` (``*`` matches one path segment), by
+:func:`check_config`, which the train entry point calls before the run folder is made
+(:func:`gmnn.training.train.validate_config`). tests/reliability/test_config_errors.py
+fails for a key of conf/model/ that has no entry. :class:`ConfigError` is
+:class:`gmnn.config.errors.ConfigError`.
 """
 
 from __future__ import annotations
 
 import fnmatch
-import math
-from typing import Any, Callable, Dict, Mapping, Optional, Sequence
+from typing import Any, Dict, Mapping, Optional, Sequence
 
+from gmnn.config.checks import (ANY, BOOL, FRACTION, INTS, MAPPING, MISSING, MODULES, NONNEG_INT, POS_INT, STR, Spec,
+                                list_of, number, one_of, optional)
+from gmnn.config.errors import ConfigError
 
-class ConfigError(ValueError):
-    """A config value of the wrong type or out of range (message: one line)."""
-
-
-class Spec:
-    """What a key accepts: a test and the words for it."""
-
-    def __init__(self, test: Callable[[Any], bool], expected: str):
-        self.test, self.expected = test, expected
-
-    def __call__(self, v: Any) -> bool:
-        try:
-            return bool(self.test(v))
-        except (TypeError, ValueError):
-            return False
-
-    def __or__(self, other: "Spec") -> "Spec":
-        return Spec(lambda v: self(v) or other(v), f"{self.expected} or {other.expected}")
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _bounds(lo, hi, lo_open: bool, hi_open: bool) -> str:
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {hi}")
-    return " and ".join(parts)
-
-
-def _in(v, lo, hi, lo_open, hi_open) -> bool:
-    return ((lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or (v < hi if hi_open else v <= hi)))
-
-
-def integer(lo: Optional[int] = None, hi: Optional[int] = None) -> Spec:
-    b = _bounds(lo, hi, False, False)
-    return Spec(lambda v: _is_int(v) and _in(v, lo, hi, False, False), "an integer" + (f" {b}" if b else ""))
-
-
-def number(lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, finite: bool = False) -> Spec:
-    """``finite``: inf refused too (a learning rate of inf passed "> 0" and trained on NaN)."""
-    b = _bounds(lo, hi, lo_open, hi_open)
-    return Spec(lambda v: _is_num(v) and _in(v, lo, hi, lo_open, hi_open) and (not finite or math.isfinite(v)),
-                ("a finite number" if finite else "a number") + (f" {b}" if b else ""))
-
-
-def one_of(*values: Any) -> Spec:
-    return Spec(lambda v: isinstance(v, (str, bool, int, float)) and v in values and type(v) in {type(x) for x in values},
-                "one of " + ", ".join(repr(x) for x in values))
-
-
-def list_of(item: Spec, length: Optional[int] = None, nonempty: bool = False) -> Spec:
-    n = f"{length} " if length else ("a non-empty " if nonempty else "a ")
-    words = f"a list of {n}({item.expected})" if length else f"{n}list of ({item.expected})"
-    return Spec(lambda v: isinstance(v, (list, tuple)) and (length is None or len(v) == length)
-                and (not nonempty or len(v) > 0) and all(item(x) for x in v), words)
-
-
-def optional(spec: Spec) -> Spec:
-    return Spec(lambda v: v is None or spec(v), f"{spec.expected} or null")
-
-
-BOOL = Spec(lambda v: isinstance(v, bool), "true or false")
-STR = Spec(lambda v: isinstance(v, str) and v != "", "a non-empty string")
-MAPPING = Spec(lambda v: isinstance(v, Mapping), "a mapping (key: value, ...)")
-ANY = Spec(lambda v: True, "anything")
-POS_INT, NONNEG_INT = integer(1), integer(0)
-PROB = number(0, 1)
-FRACTION = number(0, 1, hi_open=True)
-MODULES = list_of(STR)
-INTS = list_of(NONNEG_INT, nonempty=True)
-BATCH_LIMIT = optional(integer(0) | number(0, 1))  # Lightning: a number of batches or a fraction
-DEVICES = integer(-1) | STR | list_of(NONNEG_INT, nonempty=True)
 NORM = STR | list_of(STR, nonempty=True)
-SPLITS = ("train", "val", "test", "test_known")
-
-DATA: Dict[str, Spec] = {
-    "data": MAPPING,
-    "data._target_": STR, "data._convert_": STR,
-    "data.source": one_of("synthetic", "esd"), "data.root": optional(STR), "data.camera": one_of("left", "right"),
-    "data.window_ms": number(0, lo_open=True), "data.stride_ms": optional(number(0, lo_open=True)),
-    "data.n_max": POS_INT, "data.min_events": NONNEG_INT, "data.subsample": one_of("recent", "uniform"),
-    "data.use_polarity": BOOL, "data.val_fraction": FRACTION, "data.test_known_fraction": FRACTION, "data.seed": integer(),
-    "data.batch_size": POS_INT, "data.eval_batch_size": optional(POS_INT), "data.num_workers": NONNEG_INT,
-    "data.pin_memory": BOOL, "data.class_agnostic": BOOL, "data.effective_subsets": POS_INT,
-    "data.augment": optional(MAPPING), "data.augment.enabled": BOOL,
-    "data.augment.flip_x_p": PROB, "data.augment.flip_y_p": PROB, "data.augment.scale_p": PROB,
-    "data.augment.scale_strength": FRACTION, "data.augment.time_jitter_p": PROB,
-    "data.augment.time_jitter_std": number(0), "data.augment.drop_p": PROB, "data.augment.drop_max_fraction": PROB,
-    "data.cache_dir": STR, "data.cache_workers": NONNEG_INT,
-    "data.test_splits": list_of(one_of(*SPLITS), nonempty=True) | one_of(*SPLITS),
-    "data.predict_split": one_of(*SPLITS), "data.progress": BOOL,
-    "data.synthetic": optional(MAPPING),
-    "data.synthetic.n_train": NONNEG_INT, "data.synthetic.n_test": NONNEG_INT,
-    "data.synthetic.duration_s": number(0, lo_open=True), "data.synthetic.seed": integer(),
-    "data.synthetic.n_objects_train": list_of(NONNEG_INT, length=2), "data.synthetic.n_objects_test": list_of(NONNEG_INT, length=2),
-    "data.synthetic.contrast": optional(number(0, 2)), "data.synthetic.texture": optional(number(0, 2)),
-    "data.synthetic.shading": optional(number(0, 2)),
-    "data.num_classes": integer(2), "data.in_channels": NONNEG_INT,
-}
-
-REPORT: Dict[str, Spec] = {
-    "report": MAPPING, "report.matching": MAPPING, "report.plots": MAPPING, "report.timing": MAPPING,
-    "report.boundary_px": number(0, lo_open=True), "report.boundary_close_px": number(0), "report.chance_reference": BOOL, "report.device": STR,
-    "report.matching.known": STR, "report.matching.unknown": STR, "report.matching.val": STR, "report.max_batches": optional(POS_INT),
-    "report.paper_reference": BOOL, "report.progress": BOOL, "report.plots.enabled": BOOL, "report.plots.num_windows": NONNEG_INT,
-    "report.splits": list_of(STR, nonempty=True), "report.timing.batch_size": POS_INT, "report.timing.enabled": BOOL,
-    "report.timing.num_graphs": POS_INT, "report.timing.repeats": POS_INT, "report.timing.warmup": NONNEG_INT,
-}
 
 # keys shared by the model configs of conf/model/ (each constructor checks its own as well)
 MODEL: Dict[str, Spec] = {
@@ -165,60 +50,17 @@ MODEL: Dict[str, Spec] = {
     "model.bins_per_step": POS_INT,
 }
 
-TRAINER: Dict[str, Spec] = {
-    "trainer": MAPPING, "trainer._target_": STR, "trainer.accelerator": STR, "trainer.devices": DEVICES, "trainer.num_nodes": POS_INT, "trainer.strategy": STR,
-    "trainer.max_epochs": optional(integer(-1)), "trainer.max_steps": integer(-1),
-    "trainer.limit_train_batches": BATCH_LIMIT, "trainer.limit_val_batches": BATCH_LIMIT,
-    "trainer.precision": STR | integer(), "trainer.deterministic": BOOL | one_of("warn"),
-    "trainer.gradient_clip_val": optional(number(0)), "trainer.accumulate_grad_batches": POS_INT,
-    "trainer.log_every_n_steps": POS_INT, "trainer.check_val_every_n_epoch": optional(POS_INT),
-    "trainer.num_sanity_val_steps": integer(-1), "trainer.enable_progress_bar": BOOL,
-    "trainer.enable_model_summary": BOOL, "trainer.sync_batchnorm": BOOL,
-}
-
-TRAIN: Dict[str, Spec] = {
-    **DATA, **REPORT, **MODEL, **TRAINER,
-    "plugins": MODULES, "seed": optional(integer()), "deterministic": BOOL | one_of("warn"),
-    "ckpt_path": optional(STR), "init_from": optional(STR), "evaluate": BOOL, "output_dir": STR, "overwrite_run": BOOL,
-    "optimizer": MAPPING, "optimizer.name": STR, "optimizer.lr": number(0, lo_open=True, finite=True),
-    "optimizer.weight_decay": optional(number(0, finite=True)), "optimizer.momentum": optional(number(0, 1, hi_open=True)),
-    "scheduler": optional(MAPPING), "scheduler.name": STR, "scheduler.warmup": number(0),
-    "scheduler.min_lr_ratio": PROB,
+LOSS: Dict[str, Spec] = {
     "loss": optional(MAPPING), "loss.name": STR,
     "loss.class_weights": optional(one_of("inverse_frequency") | list_of(number(0), nonempty=True)),
     "loss.label_smoothing": optional(FRACTION), "loss.gamma": optional(number(0)),
     "instance_loss": optional(MAPPING), "instance_loss.weight": number(0), "instance_loss.name": optional(STR),
     "instance_loss.delta_v": optional(number(0, lo_open=True)), "instance_loss.delta_d": optional(number(0, lo_open=True)),
     "instance_loss.gamma": optional(number(0)),
-    "metrics": MAPPING, "checkpoint": MAPPING, "metrics.boundary": BOOL, "metrics.boundary_px": number(0, lo_open=True), "metrics.boundary_close_px": number(0), "metrics.include_background": BOOL,
-    "callbacks": MAPPING, "callbacks.*": MAPPING, "callbacks.*._target_": STR,
-    "callbacks.*.dirpath": optional(STR), "callbacks.*.filename": STR, "callbacks.*.monitor": optional(STR),
-    "callbacks.*.mode": one_of("min", "max"), "callbacks.*.save_top_k": integer(-1), "callbacks.*.save_last": BOOL,
-    "callbacks.*.auto_insert_metric_name": BOOL, "callbacks.*.enable_version_counter": BOOL,
-    "callbacks.*.patience": integer(0), "callbacks.*.min_delta": number(0),
-    "logger": optional(MAPPING), "logger.*": optional(MAPPING), "logger.*._target_": STR, "logger.*.save_dir": STR,
-    "logger.*.name": STR, "logger.*.experiment_name": STR, "logger.*.tracking_uri": STR,
-    "logger.*.default_hp_metric": BOOL,
 }
 
-EVAL: Dict[str, Spec] = {
-    **DATA, **REPORT,
-    "ckpt": STR | list_of(STR, nonempty=True), "out_dir": optional(STR), "data_root": optional(STR),
-    "variant": optional(STR), "plugins": MODULES,
-}
-
-PREDICT: Dict[str, Spec] = {
-    "ckpt": STR, "input": STR, "output": optional(STR), "format": optional(one_of("h5", "csv", "npz")),
-    "overwrite": BOOL, "device": STR, "window_ms": optional(number(0, lo_open=True)),
-    "stride_ms": optional(number(0, lo_open=True)), "n_max": optional(POS_INT),
-    "subsample": optional(one_of("recent", "uniform")), "batch_size": POS_INT, "rule": one_of("latest", "mean"),
-    "chunk_size": NONNEG_INT, "probs": BOOL, "rescale": BOOL, "sensor_size": optional(list_of(POS_INT, length=2)),
-    "progress": BOOL, "threads": Spec(lambda v: v is None or (_is_int(v) and v >= 1), "a positive number of CPU threads or null"), "plots": BOOL, "plots_dir": optional(STR),
-    "plot_window": optional(NONNEG_INT), "plot_max_points": POS_INT, "plot_frames": POS_INT, "plugins": MODULES,
-}
-
-SCHEMAS: Dict[str, Dict[str, Spec]] = {"train": TRAIN, "eval": EVAL, "predict": PREDICT}
-MISSING = "???"
+SECTIONS = ("model", "loss", "instance_loss")
+SCHEMA: Dict[str, Spec] = {**MODEL, **LOSS}
 
 
 def spec_for(schema: Mapping[str, Spec], key: str) -> Optional[Spec]:
@@ -268,12 +110,15 @@ def leaves(cfg, prefix: str = "") -> Dict[str, Any]:
     return out
 
 
-def check_config(cfg, name: str, extra: Optional[Mapping[str, Spec]] = None) -> None:
-    """Raise :class:`ConfigError` for the first key of ``cfg`` whose value does not fit
-    its entry of ``SCHEMAS[name]`` (plus ``extra``); ``???`` (required, unset) is left to
-    the caller, which knows what to say about it."""
-    schema = {**SCHEMAS[name], **(extra or {})}
+def check_config(cfg, extra: Optional[Mapping[str, Spec]] = None) -> None:
+    """Raise :class:`ConfigError` for the first key of the ``model``, ``loss`` and
+    ``instance_loss`` sections of ``cfg`` whose value does not fit its entry (plus
+    ``extra``); ``???`` (required, unset) is left to the caller, which knows what to say
+    about it."""
+    schema = {**SCHEMA, **(extra or {})}
     for key, raw in leaves(cfg).items():
+        if key.split(".", 1)[0] not in SECTIONS:
+            continue
         spec = spec_for(schema, key)
         if spec is None or raw == MISSING:
             continue
@@ -285,11 +130,10 @@ def check_config(cfg, name: str, extra: Optional[Mapping[str, Spec]] = None) -> 
             raise ConfigError(f"{key}: expected {spec.expected}, got {shown}")
 
 
-def uncovered(cfg, name: str) -> Sequence[str]:
-    """Keys of ``cfg`` without an entry in ``SCHEMAS[name]`` (for the coverage test)."""
-    schema = SCHEMAS[name]
-    return sorted(k for k in leaves(cfg) if spec_for(schema, k) is None)
+def uncovered(cfg) -> Sequence[str]:
+    """Keys of the model and loss sections of ``cfg`` without an entry (for the coverage test)."""
+    return sorted(k for k in leaves(cfg) if k.split(".", 1)[0] in SECTIONS and spec_for(SCHEMA, k) is None)
 
 
-__all__ = ["ConfigError", "Spec", "check_config", "uncovered", "leaves", "spec_for", "SCHEMAS", "TRAIN", "EVAL",
-           "PREDICT", "integer", "number", "one_of", "list_of", "optional", "BOOL", "STR", "MAPPING", "ANY"]
+__all__ = ["ConfigError", "Spec", "check_config", "uncovered", "leaves", "spec_for", "SCHEMA", "MODEL", "LOSS",
+           "SECTIONS", "ANY"]

@@ -38,3 +38,58 @@ def quote_overrides(argv=None) -> None:
         quote = "'" if "'" not in value else '"' if '"' not in value else None
         if quote is not None:
             args[i] = f"{key}={quote}{value}{quote}"
+
+
+MAX_CHECKED_JOBS = 64  # a multirun's command-line sweep: the jobs checked before Hydra starts
+
+
+def check_command_line(config_name: str, argv=None) -> None:
+    """Compose the config the command line asks for, as ``@hydra.main`` will, and hold it
+    against its dataclasses (:func:`gmnn.config.check`) and, for ``train``, the model and
+    loss sections (:func:`gmnn.schema.check_config`), before Hydra makes any folder. Hydra
+    reports its own composition errors (a misspelt key, a group option that does not exist)
+    over several lines with exit status 1; here they become one
+    :class:`gmnn.config.ConfigError` line. Left to Hydra: ``--help``, ``--info``, shell
+    completion and a ``--config-dir``/``--config-path`` of the user's own."""
+    import sys
+
+    from hydra._internal.utils import get_args_parser
+
+    from gmnn.config import check, composition_error
+    from gmnn.training.config import compose
+
+    args = get_args_parser().parse_args((sys.argv if argv is None else argv)[1:])
+    if args.help or args.hydra_help or args.info or args.shell_completion or args.config_dir or args.config_path \
+            or args.experimental_rerun:
+        return
+    name = args.config_name or config_name
+    jobs = [list(args.overrides)]
+    if args.multirun:
+        from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        try:
+            parsed = OverridesParser.create().parse_overrides(list(args.overrides))
+        except Exception as exc:
+            raise composition_error(exc, name) from None
+        jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch][:MAX_CHECKED_JOBS]
+    for overrides in jobs:
+        try:
+            cfg = compose(name, overrides)
+        except Exception as exc:  # Hydra's, raised while composing: one of ours instead
+            raise composition_error(exc, name) from None
+        check(cfg, name)
+        if name == "train":
+            from gmnn.schema import check_config
+
+            check_config(cfg)  # the model and loss sections (until they are nodes)
+
+
+def checked_or_exit(config_name: str) -> None:
+    """:func:`check_command_line`, a mistake printed as one line with exit status 2."""
+    from gmnn.usage import USER_ERRORS, fail
+
+    try:
+        check_command_line(config_name)
+    except USER_ERRORS as exc:
+        fail(prog(), exc)

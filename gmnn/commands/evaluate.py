@@ -9,7 +9,8 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from gmnn.commands import prog, quote_overrides
+import gmnn.config  # noqa: F401  (stores the typed configs in Hydra's ConfigStore before it composes)
+from gmnn.commands import checked_or_exit, prog, quote_overrides
 from gmnn.training.config import CONFIG_DIR
 
 
@@ -27,8 +28,10 @@ def app(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    """The command line: ``sys.argv`` made readable for Hydra (:func:`quote_overrides`), then the app."""
+    """The command line: ``sys.argv`` made readable for Hydra (:func:`quote_overrides`) and its
+    config checked (:func:`checked_or_exit`), then the app."""
     quote_overrides()
+    checked_or_exit("eval")  # the config composed and checked before Hydra starts: a mistake is one line, exit 2
     app()
 
 

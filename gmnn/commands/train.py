@@ -15,7 +15,8 @@ from typing import Any, Dict, Optional
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from gmnn.commands import prog, quote_overrides
+import gmnn.config  # noqa: F401  (stores the typed configs in Hydra's ConfigStore before it composes)
+from gmnn.commands import checked_or_exit, prog, quote_overrides
 from gmnn.training.config import CONFIG_DIR
 from gmnn.training.launchers import register
 
@@ -66,8 +67,10 @@ def app(cfg: DictConfig) -> float:
 
 
 def main() -> None:
-    """The command line: ``sys.argv`` made readable for Hydra (:func:`quote_overrides`), then the app."""
+    """The command line: ``sys.argv`` made readable for Hydra (:func:`quote_overrides`) and its
+    config checked (:func:`checked_or_exit`), then the app."""
     quote_overrides()
+    checked_or_exit("train")  # the config composed and checked before Hydra starts: a mistake is one line, exit 2
     app()
 
 

@@ -5,15 +5,10 @@
 #   python evaluate.py ckpt=x.ckpt data=esd data.root=/path/to/ESD
 # Without data=..., each checkpoint's own data config is used (data_root= moves its root).
 defaults:
-  - report: default
+  - gmnn_eval           # the keys, types and defaults: gmnn.config.sections.EvalConfig
   - _self_
   - data: null
 
-ckpt: ???               # a checkpoint, a list of them, or a run / multirun folder
-out_dir: null           # null: <run>/report beside the checkpoint (common parent for several)
-data_root: null         # replaces `root` in the checkpoints' stored data config
-variant: null           # e.g. gmnn: refuse checkpoints of another variant
-plugins: []
 
 hydra:
   run:

@@ -8,47 +8,23 @@
 # override the keys set in this file (optimizer, scheduler, ...). recipe/<data>.yaml, when
 # there is one, is the optimisation that data brings: data=esd -> the paper's settings.
 defaults:
+  - gmnn_train                 # the keys, types and defaults: gmnn.config.sections.TrainConfig
   - data: synthetic_agnostic   # the synthetic default, object vs background (conf/data/)
   - model: gmnn
   - trainer: default
   - logger: csv
-  - report: default
   - callbacks: default        # checkpointing (best, last); callbacks=early_stopping adds early stopping
   - _self_
   - optional recipe: ${oc.select:data,none}
   - experiment: null
   - override hydra/job_logging: gmnn   # Hydra's default, the log file opened at its first record
 
-# modules imported before anything is built (their @register decorators run), e.g. [my_pkg.my_mixer]
-plugins: []
-seed: 42
-# true -> torch deterministic algorithms (some CUDA scatter ops then raise); "warn" -> warn only
-deterministic: false
-# resume: path of a checkpoint written by a previous run (continues epoch, optimiser, schedule)
-ckpt_path: null
-# warm start: a checkpoint (or "pretrained", the packaged object-vs-background GMNN) whose model
-# tensors of matching name and shape initialise this model (e.g. all but the head's last layer)
-init_from: null
-# after fitting, score the val, known (test_known) and unknown splits and write the report into <output_dir>/report
-evaluate: true
-# where checkpoints, logs, the resolved config and the report go (a fresh folder per run);
-# a folder that already holds a run is refused unless resuming (ckpt_path=) or overwrite_run=true
-output_dir: ${hydra:runtime.output_dir}
-# true: write into an output_dir that holds a run, deleting its checkpoints first
-overwrite_run: false
-
-# Default optimisation: AdamW + warm-up/cosine, chosen so the synthetic default run converges
-# within minutes on a CPU. The paper's settings (SGD, lr 1e-3, momentum 0.9, wd 1e-4, batch 4)
-# are `experiment=paper`. Keys set to null are not passed to the optimiser.
-optimizer:
-  name: adamw
-  lr: 0.003
-  weight_decay: 0.01
-  momentum: null
-scheduler:
-  name: warmup_cosine
-  warmup: 0.05          # fraction of all steps
-  min_lr_ratio: 0.02
+# The top-level keys (plugins, seed, deterministic, ckpt_path, init_from, evaluate,
+# output_dir, overwrite_run) and the optimizer, scheduler, metrics and report sections have
+# their keys, types and defaults in gmnn/config/ (docs/training.md, "Configuration"): the
+# default optimisation is AdamW (lr 3e-3, wd 0.01) + warm-up/cosine, chosen so the synthetic
+# default run converges within minutes on a CPU; the paper's is `experiment=paper`. The
+# losses are free-form nodes (checked by gmnn/schema.py), so their defaults are here.
 loss:
   name: cross_entropy   # or focal (+ gamma)
   # null, a list of num_classes numbers, or inverse_frequency (1/sqrt(freq) over the training
@@ -62,11 +38,6 @@ loss:
 instance_loss:
   weight: 1.0
   name: null
-metrics:
-  boundary: false       # boundary analysis during validation (always on in the report)
-  boundary_px: 2.0
-  boundary_close_px: 3.0  # closing radius that fills each object's mask from its sparse events
-  include_background: true
 hydra:
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${run_id:}   # run_id: random per process (same-second runs)

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from gmnn.atomic import write_with_atomic
+from gmnn.config.data import DataConfig
 from gmnn.data.graphs import check_subsample, conditions_as_text, kept_indices, window_bounds
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ class WindowSettings:
 
     window_us: int = 100_000
     stride_us: int = 100_000
-    n_max: int = 10_000
+    n_max: int = DataConfig.n_max
     min_events: int = 100
     subsample: str = "recent"
 

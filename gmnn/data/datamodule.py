@@ -31,8 +31,10 @@ from torch_geometric.loader import DataLoader
 
 from gmnn.data import cache as window_cache
 from gmnn.data import esd
+from gmnn.config.data import DataConfig as D
 from gmnn.data.graphs import graph_from_columns, in_channels as graph_in_channels
 from gmnn.data.transforms import EventAugment, build_augment
+from gmnn.data.sources import source_of
 from gmnn.data.validation import check_data_root
 from gmnn import processes
 from gmnn.plain import to_plain
@@ -40,7 +42,6 @@ from gmnn.registry import DATA_MODULES
 
 log = logging.getLogger(__name__)
 
-SOURCES = ("synthetic", "esd")
 SPLITS = ("train", "val", "test_known", "test")
 EMPTY_SPLIT_HINTS = {
     "test": " (is ESD-2 under {root}?)",
@@ -195,7 +196,7 @@ class EpochSubsetSampler(Sampler):
 class EventDataModule(L.LightningDataModule):
     """Event graphs for training and evaluation; see ``docs/event_graphs.md``.
 
-    Args mirror ``conf/data/*.yaml``. Times are in ms (``window_ms``, ``stride_ms``;
+    Args: :class:`gmnn.config.data.DataConfig` (their defaults are its). Times are in ms (``window_ms``, ``stride_ms``;
     ``stride_ms=None`` → non-overlapping). ``num_classes`` / ``in_channels`` may be
     passed (the YAML repeats them so model configs can interpolate them); they must
     agree with what the settings give.
@@ -203,38 +204,37 @@ class EventDataModule(L.LightningDataModule):
 
     def __init__(
         self,
-        source: str = "synthetic",
-        root: Optional[str] = None,
-        camera: str = "left",
-        window_ms: float = 100.0,
-        stride_ms: Optional[float] = None,
-        n_max: int = 10000,
-        min_events: int = 100,
-        subsample: str = "recent",
-        use_polarity: bool = False,
-        val_fraction: float = 0.2,
-        test_known_fraction: float = 0.2,
-        seed: int = 0,
-        batch_size: int = 4,
-        eval_batch_size: Optional[int] = None,
-        num_workers: int = 0,
-        pin_memory: bool = False,
-        class_agnostic: bool = False,
-        effective_subsets: int = 1,
-        augment: Optional[Mapping[str, Any]] = None,
-        cache_dir: Optional[str] = None,
-        cache_workers: int = 0,
-        synthetic: Optional[Mapping[str, Any]] = None,
+        source: str = D.source,
+        root: Optional[str] = None,  # null: the source's default root (synthetic: $GMNN_DATA/synthetic)
+        camera: str = D.camera,
+        window_ms: float = D.window_ms,
+        stride_ms: Optional[float] = D.stride_ms,
+        n_max: int = D.n_max,
+        min_events: int = D.min_events,
+        subsample: str = D.subsample,
+        use_polarity: bool = D.use_polarity,
+        val_fraction: float = D.val_fraction,
+        test_known_fraction: float = D.test_known_fraction,
+        seed: int = D.seed,
+        batch_size: int = D.batch_size,
+        eval_batch_size: Optional[int] = D.eval_batch_size,
+        num_workers: int = D.num_workers,
+        pin_memory: bool = D.pin_memory,
+        class_agnostic: bool = D.class_agnostic,
+        effective_subsets: int = D.effective_subsets,
+        augment: Optional[Mapping[str, Any]] = None,  # null: none
+        cache_dir: Optional[str] = None,  # null: $GMNN_CACHE (else data_cache)
+        cache_workers: int = D.cache_workers,
+        synthetic: Optional[Mapping[str, Any]] = None,  # the synthetic source's generator settings
         test_splits: Sequence[str] = ("test",),
-        predict_split: str = "test",
-        progress: bool = True,
+        predict_split: str = D.predict_split,
+        progress: bool = D.progress,
         num_classes: Optional[int] = None,
         in_channels: Optional[int] = None,
     ):
         super().__init__()
-        if source not in SOURCES:
-            raise ValueError(f"data.source: expected one of {SOURCES}, got {source!r}")
-        self.source = source
+        self.data_source = source_of(source)  # a registered source (gmnn.data.sources)
+        self.source = str(source)
         if camera not in esd.CAMERAS:
             raise ValueError(f"data.camera: expected one of {esd.CAMERAS}, got {camera!r}")
         self.camera = str(camera)
@@ -275,10 +275,10 @@ class EventDataModule(L.LightningDataModule):
         self.predict_split = str(predict_split)
         self.progress = bool(progress)
 
-        if source == "esd":
-            self.root = self._check_esd_root(root, self.camera)
+        if self.data_source.reads_root:
+            self.root = self._check_esd_root(self.data_source.root_or_default(root), self.camera)
         else:
-            self.root = Path(root).expanduser() if root else Path(os.environ.get("GMNN_DATA", "data")) / "synthetic"
+            self.root = self.data_source.root_or_default(root)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir else Path(os.environ.get("GMNN_CACHE", "data_cache"))
 
         if num_classes is not None and int(num_classes) != self.num_classes:
@@ -326,11 +326,8 @@ class EventDataModule(L.LightningDataModule):
                              f"{sorted(f for f in synthetic.SyntheticDatasetSpec.__dataclass_fields__)})") from err
 
     def _dataset_root(self) -> Path:
-        if self.source == "synthetic":
-            from gmnn.data import synthetic
-
-            return Path(synthetic.ensure_dataset(self.root, self._synthetic_spec(), progress=self.progress,
-                                                 num_workers=self.cache_workers))
+        if self.data_source.generate is not None:
+            return self.data_source.generate(self.root, self._synthetic_spec(), self.progress, self.cache_workers)
         return self.root
 
     def _plan(self) -> Dict[str, Tuple[str, list]]:
@@ -341,7 +338,7 @@ class EventDataModule(L.LightningDataModule):
             raise FileNotFoundError(f"{root}: no sequences found; expected {ESD_LAYOUT}")
         splits = esd.make_splits(sequences, val_fraction=self.val_fraction, seed=self.seed,
                                  test_known_fraction=self.test_known_fraction)
-        spec = self._synthetic_spec() if self.source == "synthetic" else None
+        spec = self._synthetic_spec() if self.data_source.generate is not None else None
         common = {
             "source": self.source,
             "camera": self.camera,

@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
+from gmnn.config.data import DataConfig
 from gmnn.data.events import EVENT_DTYPE, UNLABELLED
 
 IGNORE_INDEX = -1  # labels of unlabelled events; matches events.UNLABELLED on purpose
@@ -208,7 +209,7 @@ def events_to_graph(
     sensor_size: Tuple[int, int],
     t_start_us: int,
     window_us: int,
-    n_max: Optional[int] = 10000,
+    n_max: Optional[int] = DataConfig.n_max,
     use_polarity: bool = False,
     meta: Optional[Mapping[str, Any]] = None,
     subsample: str = "recent",
@@ -242,7 +243,7 @@ def stream_to_graphs(
     stream,
     window_us: int = 100_000,
     stride_us: Optional[int] = None,
-    n_max: Optional[int] = 10000,
+    n_max: Optional[int] = DataConfig.n_max,
     min_events: int = 0,
     use_polarity: bool = False,
     subsample: str = "recent",

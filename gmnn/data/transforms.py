@@ -20,61 +20,16 @@ Evaluation datasets get no augmentation at all (the data module passes ``None``)
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping, Optional
 
 import numpy as np
 import torch
 from torch_geometric.data import Data
 
+from gmnn.config.data import AugmentConfig  # noqa: F401  (its keys and ranges; re-exported: it lived here)
 from gmnn.data.graphs import NODE_KEYS
 
 _ONE_BELOW = float(np.nextafter(np.float32(1.0), np.float32(0.0)))  # largest float32 < 1
-
-
-def _prob(name: str, v: float) -> float:
-    v = float(v)
-    if not 0.0 <= v <= 1.0:
-        raise ValueError(f"augment.{name}: expected a probability in [0, 1], got {v}")
-    return v
-
-
-@dataclass
-class AugmentConfig:
-    """Probabilities and strengths of the training augmentations (``data.augment``)."""
-
-    enabled: bool = True
-    flip_x_p: float = 0.5
-    flip_y_p: float = 0.5
-    scale_p: float = 0.5
-    scale_strength: float = 0.1  # factor drawn from [1 - s, 1 + s]
-    time_jitter_p: float = 0.5
-    time_jitter_std: float = 0.01  # in units of the window length T
-    drop_p: float = 0.5
-    drop_max_fraction: float = 0.2
-
-    def __post_init__(self):
-        for name in ("flip_x_p", "flip_y_p", "scale_p", "time_jitter_p", "drop_p"):
-            _prob(name, getattr(self, name))
-        if not 0.0 <= self.scale_strength < 1.0:
-            raise ValueError(f"augment.scale_strength: expected 0 <= s < 1, got {self.scale_strength}")
-        if self.time_jitter_std < 0:
-            raise ValueError(f"augment.time_jitter_std: expected >= 0, got {self.time_jitter_std}")
-        if not 0.0 <= self.drop_max_fraction < 1.0:
-            raise ValueError(f"augment.drop_max_fraction: expected 0 <= f < 1, got {self.drop_max_fraction}")
-
-    @classmethod
-    def from_mapping(cls, cfg: Optional[Mapping[str, Any]]) -> "AugmentConfig":
-        """Build from a config mapping; unknown keys raise a ValueError listing the known ones."""
-        cfg = dict(cfg or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"augment: unknown keys {unknown}; known keys: {sorted(known)}")
-        return cls(**cfg)
-
-    def to_dict(self):
-        return asdict(self)
 
 
 class EventAugment:

@@ -25,7 +25,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 import torch
 
 from gmnn.evaluation.panoptic_eval import SplitPanoptic, model_outputs
-from gmnn.metrics import BOUNDARY_CLOSE_PX, SegmentationMetrics, scalar_metrics
+from gmnn.metrics import BOUNDARY_CLOSE_PX, BOUNDARY_PX, SegmentationMetrics, scalar_metrics
 
 log = logging.getLogger(__name__)
 
@@ -34,24 +34,6 @@ SPLITS = {"val": "val_dataloader", "known": "known_dataloader", "unknown": "test
 # report split -> EventDataModule.dataloader(name)
 DATA_SPLITS = {"val": "val", "known": "test_known", "unknown": "test"}
 FACTORS = ("n_objects", "lighting", "motion", "speed", "height_cm")
-DEFAULT_REPORT = {
-    "splits": ["val", "known", "unknown"],
-    "max_batches": None,
-    "boundary_px": 2.0,
-    "boundary_close_px": 3.0,  # closing radius of the objects' filled masks (gmnn.metrics)
-    "device": "auto",
-    "paper_reference": True,
-    # also score an all-background predictor on the same splits (gmnn.evaluation.reference)
-    "chance_reference": True,
-    # unknown objects were never seen in training, so their class ids cannot be predicted:
-    # their predicted object labels are matched to the window's objects (gmnn.metrics)
-    "matching": {"val": "none", "known": "none", "unknown": "hungarian"},
-    "timing": {"enabled": True, "num_graphs": 40, "batch_size": 40, "repeats": 1, "warmup": 1},
-    "plots": {"enabled": True, "num_windows": 3},
-    "progress": True,  # a bar per split with events per second (only on a terminal)
-}
-
-
 @dataclass
 class RunResult:
     """Everything measured for one model (one column of the report)."""
@@ -69,29 +51,11 @@ class RunResult:
 
 
 def merge_report_cfg(cfg: Optional[Mapping[str, Any]]) -> Dict[str, Any]:
-    """``cfg`` over :data:`DEFAULT_REPORT` (nested dicts merged); unknown keys raise."""
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULT_REPORT.items()}
-    for k, v in (cfg or {}).items():
-        if k not in out:
-            raise ValueError(f"report.{k}: unknown option; known: {sorted(out)}")
-        if isinstance(out[k], dict):
-            if not isinstance(v, Mapping):
-                raise ValueError(f"report.{k}: expected a mapping, got {v!r}")
-            bad = sorted(set(v) - set(out[k]))
-            if bad:
-                raise ValueError(f"report.{k}: unknown option(s) {bad}; known: {sorted(out[k])}")
-            out[k].update(v)
-        else:
-            out[k] = v
-    from gmnn.metrics import MATCHING
+    """``cfg`` over the report's defaults (:class:`gmnn.config.report.ReportConfig`), as a
+    plain dict; an unknown key or a bad value raises :class:`gmnn.config.ConfigError`."""
+    from gmnn.config.report import report_config
 
-    for split, how in out["matching"].items():
-        if how not in MATCHING:
-            raise ValueError(f"report.matching.{split}: expected one of {MATCHING}, got {how!r}")
-    bad = [s for s in out["splits"] if s not in SPLITS]
-    if bad:
-        raise ValueError(f"report.splits: unknown split(s) {bad}; known: {sorted(SPLITS)}")
-    return out
+    return report_config(cfg)
 
 
 def pick_device(spec: str = "auto") -> torch.device:
@@ -154,7 +118,7 @@ def _sample(batch, g: int, pred: torch.Tensor) -> Dict[str, Any]:
 
 
 @torch.inference_mode()
-def evaluate_split(model, loader, num_classes: int, device, boundary_px: float = 2.0, max_batches: Optional[int] = None,
+def evaluate_split(model, loader, num_classes: int, device, boundary_px: float = BOUNDARY_PX, max_batches: Optional[int] = None,
                    num_samples: int = 0, matching: str = "none", boundary_close_px: float = BOUNDARY_CLOSE_PX,
                    progress: bool = False, desc: str = "evaluating"):
     """Run ``model`` over ``loader``: overall metrics (with ``matching``, and as-is under
@@ -484,16 +448,16 @@ def chance_references(results: Sequence[RunResult], datamodules: Sequence[Any], 
 
 def check_eval_config(cfg) -> List[Path]:
     """What can be wrong in an eval config, checked before anything is built: the keys
-    (gmnn/schema.py), the plugins, and every checkpoint (readable, of the asked variant,
+    (gmnn/config/: :class:`gmnn.config.sections.EvalConfig`), the plugins, and every checkpoint (readable, of the asked variant,
     of a registered model class, its weights fitting that model, its stored data config
     when no data= is given). Returns the checkpoint paths."""
     from omegaconf import OmegaConf
 
     from gmnn.registry import import_user_modules
-    from gmnn.schema import check_config
+    from gmnn.config import check
     from gmnn.training.checkpoint import check_stored_data_config, load_model
 
-    check_config(cfg, "eval")
+    check(cfg, "eval")
     plugins = list(cfg.get("plugins") or [])
     import_user_modules(plugins)
     ckpts = resolve_checkpoints(OmegaConf.to_container(cfg.ckpt, resolve=True) if OmegaConf.is_config(cfg.get("ckpt")) else cfg.get("ckpt"))

@@ -23,6 +23,7 @@ from typing import Any, Deque, Dict, Iterable, Iterator, List, Mapping, Optional
 import numpy as np
 import torch
 
+from gmnn.config.data import DataConfig
 from gmnn.data.events import DAVIS346, EventStream
 from gmnn.data.graphs import graph_from_columns
 from gmnn.data.formats import as_event_packet
@@ -30,8 +31,8 @@ from gmnn.inference.streaming import Prediction, StreamEngine
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WINDOW_MS = 100.0
-DEFAULT_N_MAX = 10000
+DEFAULT_WINDOW_MS = DataConfig.window_ms  # a checkpoint without a data config: the data defaults
+DEFAULT_N_MAX = DataConfig.n_max
 
 
 def resolve_device(device: Union[str, torch.device, None]) -> torch.device:
@@ -67,14 +68,19 @@ def _ms_to_us(name: str, ms) -> int:
 def training_sensor_size(data_config: Optional[Mapping[str, Any]], stored=None) -> Optional[Tuple[int, int]]:
     """The sensor (W, H) a checkpoint was trained on: ``stored`` (the size training recorded
     in the checkpoint) or the data config's ``sensor_size`` when given, else DAVIS346 for
-    the ESD and synthetic sources (both 346 x 260), else None (unknown: not checked)."""
+    a registered data source (:data:`gmnn.data.sources.SOURCES`: ESD and synthetic, both
+    346 x 260), else None (unknown: not checked)."""
     dc = dict(data_config or {})
     size = stored or dc.get("sensor_size")
     if size:
         w, h = (int(v) for v in size)
         return w, h
+    from gmnn.data.sources import SOURCES
+
     source = str(dc.get("source", "")).lower()
-    if source in ("esd", "synthetic") or "esd" in str(dc.get("_target_", "")).lower():
+    if source in SOURCES:  # a registered source knows its sensor
+        return tuple(SOURCES.get(source).sensor_size)
+    if "esd" in str(dc.get("_target_", "")).lower():
         return DAVIS346
     return None
 

@@ -35,6 +35,7 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from gmnn.config.data import DataConfig
 from gmnn.data.events import UNLABELLED, empty_events
 from gmnn.data.formats import as_event_packet  # noqa: F401  (re-exported: it lived here)
 from gmnn.data.graphs import check_subsample, kept_indices
@@ -139,7 +140,7 @@ class StreamEngine:
     """
 
     def __init__(self, infer: InferFn, num_classes: int, window_us: int, stride_us: Optional[int] = None,
-                 n_max: Optional[int] = 10000, batch_size: int = 8, rule: str = "latest", keep_probs: bool = False,
+                 n_max: Optional[int] = DataConfig.n_max, batch_size: int = 8, rule: str = "latest", keep_probs: bool = False,
                  subsample: str = "recent"):
         self.window_us = _positive("window_us", window_us)
         self.stride_us = self.window_us if stride_us is None else _positive("stride_us", stride_us)

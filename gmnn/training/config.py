@@ -40,6 +40,7 @@ def compose(config_name: str = "train", overrides: Sequence[str] = (), config_di
     from hydra import compose as _compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    import gmnn.config  # noqa: F401  (stores the typed configs in Hydra's ConfigStore)
     from gmnn.training.launchers import register
 
     register()  # hydra/launcher=submitit_slurm with the project's defaults

@@ -45,13 +45,17 @@ def model_variant(cfg: DictConfig) -> str:
 def check_data_root(data_cfg: DictConfig) -> None:
     """A data config with a ``root`` to read from must point at an existing, non-empty
     directory (:func:`gmnn.data.validation.check_data_root`, the data module's own check).
-    The synthetic source writes its root itself, so it is not checked."""
+    A source that writes its root itself (synthetic) is not checked; an unknown source is
+    refused, naming the registered ones (:data:`gmnn.data.sources.SOURCES`)."""
     from gmnn.data.datamodule import ESD_LAYOUT
+    from gmnn.data.sources import source_of
     from gmnn.data.validation import check_data_root as check_root
 
     if OmegaConf.is_missing(data_cfg, "root"):  # "???" in the YAML (False for an absent key)
         check_root(None, ESD_LAYOUT)
-    if "root" not in data_cfg or data_cfg.get("source") == "synthetic" or data_cfg.root is None:
+    if "source" in data_cfg and not source_of(data_cfg.source).reads_root:
+        return  # it writes its root itself (synthetic)
+    if "root" not in data_cfg or data_cfg.root is None:
         return
     check_root(data_cfg.root, ESD_LAYOUT)
 
@@ -62,12 +66,14 @@ def validate_config(cfg: DictConfig) -> None:
     from gmnn.training.losses import build_loss
     from gmnn.training.optim import check_optimizer_config, check_scheduler_config
 
+    from gmnn.config import check
     from gmnn.schema import check_config
 
-    missing = [k for k in REQUIRED_KEYS if k not in cfg or cfg[k] is None]
+    missing = [k for k in REQUIRED_KEYS if k not in cfg or OmegaConf.is_missing(cfg, k) or cfg[k] is None]
     if missing:
         raise ValueError(f"config: missing required section(s) {missing} (compose from conf/train.yaml)")
-    check_config(cfg, "train")  # types and ranges of every key (gmnn/schema.py)
+    check(cfg, "train")  # keys, types and ranges of the typed sections (gmnn/config/)
+    check_config(cfg)  # the free-form model, loss and instance_loss sections (gmnn/schema.py)
     import_user_modules(list(cfg.get("plugins") or []))
     for section in ("model", "data"):
         if "_target_" not in cfg[section]:
@@ -271,14 +277,17 @@ def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
 
 
 def build_callbacks(cfg: DictConfig, out: Path, with_logger: bool) -> Dict[str, Any]:
-    """The ``callbacks`` group's Lightning callbacks, by name (conf/callbacks/); a
+    """The ``callbacks`` section's Lightning callbacks, by name (``best``, ``last``,
+    ``early_stopping`` and those of ``extra``: gmnn.config.sections.CallbacksConfig); a
     ModelCheckpoint without ``dirpath`` writes into ``<out>/checkpoints``. The learning-rate
     monitor is added when there is a logger (Lightning refuses it without one)."""
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import LearningRateMonitor
 
     callbacks: Dict[str, Any] = {}
-    for name, ccfg in (cfg.get("callbacks") or {}).items():
+    chosen = dict(cfg.get("callbacks") or {})
+    extra = chosen.pop("extra", None) or {}  # the user's own callbacks, by name
+    for name, ccfg in {**chosen, **extra}.items():
         if ccfg is None:
             continue
         extra = {}

@@ -49,23 +49,21 @@ def label_colors(labels, num_classes: int) -> np.ndarray:
 def class_names(num_classes: int, data_config: Optional[Mapping[str, Any]] = None) -> Dict[int, str]:
     """Class id -> name for legends and outputs.
 
-    Class-agnostic models: background / object. Otherwise background for 0, the
-    synthetic object names (:func:`gmnn.data.synthetic.object_type_names`) for ids
-    1-15 -- the synthetic data's ids, and ESD's 1-10 known + 11-15 unknown objects
-    share those slots -- and ``class <id>`` beyond.
+    Class-agnostic models: background / object. Otherwise background for 0, the data
+    source's object names (:data:`gmnn.data.sources.SOURCES`; the synthetic object types,
+    or ESD's 1-10 known + 11-15 unknown objects, which share those slots; another source's
+    as ESD's) for ids 1-15, and ``class <id>`` beyond.
     """
     n = int(num_classes)
     dc = dict(data_config or {})
     if dc.get("class_agnostic") or n == 2:
         return {0: "background", 1: "object"}
+    from gmnn.data.sources import SOURCES
+
     source = str(dc.get("source", "synthetic")).lower()
     names: Dict[int, str] = {0: "background"}
-    if source == "synthetic":
-        from gmnn.data.synthetic import object_type_names
-
-        known = object_type_names()
-    else:  # ESD does not name its objects: known 1-10, unknown 11-15
-        known = {i: (f"known object {i}" if i <= 10 else f"unknown object {i - 10}") for i in range(1, 16)}
+    # the source's own names (synthetic: its object types; ESD: known 1-10, unknown 11-15)
+    known = (SOURCES.get(source) if source in SOURCES else SOURCES.get("esd")).object_names()
     for i in range(1, n):
         names[i] = known.get(i, f"class {i}")
     return names

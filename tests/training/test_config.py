@@ -62,7 +62,7 @@ def test_defaults_and_hydra_settings(tmp_path):
 def assert_papers_recipe(cfg):
     """Only what the paper's "Training" section states (and our stated choices: L = 4, the
     loss, the epoch count); anything beyond it is off."""
-    opt = OmegaConf.to_container(cfg.optimizer)
+    opt = {k: v for k, v in OmegaConf.to_container(cfg.optimizer).items() if v is not None}  # null: not passed
     assert opt == {"name": "sgd", "lr": 0.001, "momentum": 0.9, "weight_decay": 1e-4}
     assert cfg.scheduler is None
     # label_smoothing null: the registered loss's own default, which is no smoothing
@@ -91,9 +91,14 @@ def test_paper_experiment_overrides_primary_config(tmp_path):
 def test_esd_data_defaults_are_the_papers(esd_root):
     cfg = compose("train", ["data=esd", f"data.root={esd_root}", "output_dir=x"])
     assert_papers_recipe(cfg)
-    # the data file alone holds the paper's data settings too (no recipe needed to get them)
+    # the data base's defaults are the paper's data settings (no recipe needed to get them),
+    # and esd.yaml extends that base without restating them
+    from gmnn.config.data import DataConfig
+
+    base = DataConfig()
+    assert base.effective_subsets == 4 and base.augment.enabled is False and base.min_events <= 1 and base.n_max == 10000
     esd_file = OmegaConf.load(CONFIG_DIR / "data" / "esd.yaml")
-    assert esd_file.effective_subsets == 4 and esd_file.augment.enabled is False and esd_file.min_events <= 1
+    assert "/gmnn_data@_here_" in esd_file.defaults and not {"n_max", "effective_subsets", "augment"} & set(esd_file)
     # data=esd brings the paper's optimisation (conf/recipe/esd.yaml), the same as experiment=paper
     paper = compose("train", ["experiment=paper", "output_dir=x"])
     for key in ("optimizer", "loss"):
@@ -142,7 +147,6 @@ def test_bad_data_roots(tmp_path):
         ("optimizer.name=lion", ValueError, "unknown optimizer 'lion'"),
         ("scheduler.name=poly", ValueError, "unknown scheduler 'poly'"),
         ("loss.name=dice", ValueError, "unknown loss 'dice'"),
-        ("seed=abc", ValueError, "seed"),
         ("model._target_=gmnn.models.NoSuchNet", ValueError, r"model\._target_.*cannot be imported"),
         ("+plugins=[no_such_plugin_module]", ImportError, "no_such_plugin_module"),
     ],
@@ -181,7 +185,7 @@ def test_eval_config_composes(tmp_path, esd_root):
     assert list(cfg.ckpt) == ["a.ckpt", "b.ckpt"] and cfg.data.source == "esd"
     assert cfg.report.timing.batch_size == 40 and cfg.report.boundary_px == 2.0
     plain = compose("eval", ["ckpt=x.ckpt"])
-    assert "data" not in plain and plain.out_dir is None
+    assert plain.data is None and plain.out_dir is None  # each checkpoint's stored data config
 
 
 def test_config_dir_is_the_repository_conf():

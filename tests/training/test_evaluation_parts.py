@@ -41,7 +41,7 @@ def test_report_options_are_checked():
     assert rc["splits"] == ["val", "known", "unknown"]
     with pytest.raises(ValueError, match="report.colour"):
         merge_report_cfg({"colour": "red"})
-    with pytest.raises(ValueError, match=r"report.timing: unknown option\(s\) \['batchsize'\]"):
+    with pytest.raises(ValueError, match=r"^report\.timing\.batchsize: unknown key; did you mean report\.timing\.batch_size\?$"):
         merge_report_cfg({"timing": {"batchsize": 8}})
     with pytest.raises(ValueError, match="report.matching.unknown"):
         merge_report_cfg({"matching": {"unknown": "greedy"}})

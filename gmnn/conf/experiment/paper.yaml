@@ -17,17 +17,19 @@ scheduler: null
 loss:
   name: cross_entropy
   class_weights: null
+# the paper's window settings are the data base's defaults (gmnn.config.data.DataConfig),
+# whichever data config is chosen: ${gmnn_default:data.<key>} is that default
 data:
-  batch_size: 4
-  window_ms: 100
-  stride_ms: null
-  n_max: 10000
-  subsample: recent
-  use_polarity: false
-  min_events: 1
-  effective_subsets: 4
+  batch_size: ${gmnn_default:data.batch_size}
+  window_ms: ${gmnn_default:data.window_ms}
+  stride_ms: ${gmnn_default:data.stride_ms}
+  n_max: ${gmnn_default:data.n_max}
+  subsample: ${gmnn_default:data.subsample}
+  use_polarity: ${gmnn_default:data.use_polarity}
+  min_events: ${gmnn_default:data.min_events}
+  effective_subsets: ${gmnn_default:data.effective_subsets}
   augment:
-    enabled: false
+    enabled: ${gmnn_default:data.augment.enabled}
 trainer:
   max_epochs: 100           # our choice: 100 epochs of 1/L of the training windows = 25 passes
   gradient_clip_val: null

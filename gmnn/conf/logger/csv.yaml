@@ -1,5 +1,3 @@
-# CSV metrics in <output_dir>/csv/version_*/metrics.csv (no extra package needed)
-csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
-  save_dir: ${output_dir}
-  name: csv
+# CSV metrics in <output_dir>/csv/version_*/metrics.csv (no extra package needed);
+# its settings: gmnn.config.sections.CSVLoggerConfig
+csv: {}
