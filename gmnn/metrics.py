@@ -54,10 +54,9 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from gmnn.config.report import BOUNDARY_CLOSE_PX, BOUNDARY_PX  # written once, with the report's settings
+from gmnn.config.report import BOUNDARY_CLOSE_PX, BOUNDARY_PX, MATCHING  # written once, with the report's settings
 
 IGNORE_INDEX = -1
-MATCHING = ("none", "hungarian")
 
 
 def match_objects(pred: Tensor, target: Tensor, batch: Tensor, num_classes: int, ignore_index: int = IGNORE_INDEX) -> Tensor:

@@ -26,7 +26,8 @@ from typing import Dict
 
 from gmnn.config.checks import check_node
 from gmnn.config.data import DataConfig
-from gmnn.config.errors import ConfigError, from_composition, nearest, unknown_key
+from gmnn.config.composition import from_composition
+from gmnn.config.errors import ConfigError, nearest, unknown_key
 from gmnn.config.predict import PredictConfig
 from gmnn.config.report import MetricsConfig, ReportConfig, report_config
 from gmnn.config.sections import EvalConfig, TrainConfig, TrainerConfig

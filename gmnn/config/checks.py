@@ -83,26 +83,6 @@ def optional(spec: Spec) -> Spec:
     return Spec(lambda v: v is None or spec(v), f"{spec.expected} or null")
 
 
-class lazy(Spec):
-    """A spec built at its first use, from values in a module that must not be imported at
-    startup (``gmnn.metrics.MATCHING``: that module imports torch)."""
-
-    def __init__(self, make: Callable[[], Spec]):
-        self._make, self._spec = make, None
-
-    def _get(self) -> Spec:
-        if self._spec is None:
-            self._spec = self._make()
-        return self._spec
-
-    def __call__(self, v: Any) -> bool:
-        return self._get()(v)
-
-    @property
-    def expected(self) -> str:  # type: ignore[override]
-        return self._get().expected
-
-
 BOOL = Spec(lambda v: isinstance(v, bool), "true or false")
 STR = Spec(lambda v: isinstance(v, str) and v != "", "a non-empty string")
 MAPPING = Spec(lambda v: isinstance(v, Mapping), "a mapping (key: value, ...)")
@@ -281,5 +261,5 @@ def check_node(node, cls: Type, prefix: str = "") -> None:
 
 
 __all__ = ["Spec", "setting", "check_node", "spec_of", "field_at", "keys_at", "dataclass_of", "bad_value", "integer",
-           "number", "one_of", "list_of", "optional", "lazy", "BOOL", "STR", "MAPPING", "ANY", "POS_INT", "NONNEG_INT",
+           "number", "one_of", "list_of", "optional", "BOOL", "STR", "MAPPING", "ANY", "POS_INT", "NONNEG_INT",
            "PROB", "FRACTION", "MODULES", "INTS", "MISSING"]

@@ -53,8 +53,9 @@ class AugmentConfig:
 
 @dataclass
 class SyntheticConfig:
-    """The generated dataset (``data.synthetic``, :class:`gmnn.data.synthetic.SyntheticDatasetSpec`);
-    any change regenerates it."""
+    """The generated dataset (``data.synthetic``: the fields of
+    :class:`gmnn.data.synthetic.SyntheticDatasetSpec`, null = that spec's default); any
+    change regenerates it."""
 
     n_train: int = setting(640, NONNEG_INT)  # ESD-1 sequences (known objects 1-10): train / val / test_known
     n_test: int = setting(32, NONNEG_INT)  # ESD-2 sequences (unknown objects 11-15)
@@ -62,6 +63,13 @@ class SyntheticConfig:
     seed: int = setting(0, integer())
     n_objects_train: List[int] = setting(factory=lambda: [2, 8], check=list_of(NONNEG_INT, length=2))
     n_objects_test: List[int] = setting(factory=lambda: [2, 5], check=list_of(NONNEG_INT, length=2))
+    # the recording conditions cycled through, and the noise; null: the generator's own
+    speeds: Optional[List[float]] = setting(None, list_of(number(0, lo_open=True), nonempty=True))
+    motions: Optional[List[str]] = setting(None, list_of(STR, nonempty=True))
+    lightings: Optional[List[str]] = setting(None, list_of(STR, nonempty=True))
+    heights_cm: Optional[List[int]] = setting(None, list_of(POS_INT, nonempty=True))
+    noise_hz_good: Optional[List[float]] = setting(None, list_of(number(0), length=2))
+    noise_hz_low: Optional[List[float]] = setting(None, list_of(number(0), length=2))
     # generator calibration (docs/synthetic.md); null = the calibrated value (scale 1, shading 0.05)
     contrast: Optional[float] = setting(None, number(0, 2))
     texture: Optional[float] = setting(None, number(0, 2))

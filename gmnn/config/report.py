@@ -7,20 +7,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import List, Optional
 
-from gmnn.config.checks import NONNEG_INT, POS_INT, STR, lazy, list_of, number, one_of, setting
+from gmnn.config.checks import NONNEG_INT, POS_INT, STR, list_of, number, one_of, setting
 
 REPORT_SPLITS = ("val", "known", "unknown")  # val = the validation split, known = test_known, unknown = test
 BOUNDARY_PX = 2.0  # an FP is "on a boundary" within this distance (px) of a ground-truth object's contour
 BOUNDARY_CLOSE_PX = 3.0  # an object's filled mask: closing of its events' pixels with this disc, then hole filling
 
 
-def _matching():
-    from gmnn.metrics import MATCHING
-
-    return one_of(*MATCHING)
-
-
-MATCHING = lazy(_matching)
+MATCHING = ("none", "hungarian")  # gmnn.metrics.match_objects: class ids as they are, or matched per window
+MATCHED = one_of(*MATCHING)
 
 
 @dataclass
@@ -29,9 +24,9 @@ class MatchingConfig:
     object labels matched one-to-one to the ground-truth objects first: unknown objects were
     never seen in training, so their class ids cannot be predicted)."""
 
-    val: str = setting("none", MATCHING)
-    known: str = setting("none", MATCHING)
-    unknown: str = setting("hungarian", MATCHING)
+    val: str = setting("none", MATCHED)
+    known: str = setting("none", MATCHED)
+    unknown: str = setting("hungarian", MATCHED)
 
 
 @dataclass
@@ -90,4 +85,4 @@ def report_config(cfg=None) -> dict:
 
 
 __all__ = ["ReportConfig", "MetricsConfig", "MatchingConfig", "TimingConfig", "PlotsConfig", "REPORT_SPLITS",
-           "BOUNDARY_PX", "BOUNDARY_CLOSE_PX", "report_config"]
+           "BOUNDARY_PX", "BOUNDARY_CLOSE_PX", "MATCHING", "report_config"]

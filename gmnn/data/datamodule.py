@@ -320,7 +320,8 @@ class EventDataModule(L.LightningDataModule):
         from gmnn.data import synthetic
 
         try:
-            return synthetic.SyntheticDatasetSpec(**self.synthetic_cfg)
+            # null: the spec's own default (a composed data.synthetic lists every field)
+            return synthetic.SyntheticDatasetSpec(**{k: v for k, v in self.synthetic_cfg.items() if v is not None})
         except TypeError as err:
             raise ValueError(f"data.synthetic: {err} (fields of SyntheticDatasetSpec: "
                              f"{sorted(f for f in synthetic.SyntheticDatasetSpec.__dataclass_fields__)})") from err

@@ -44,10 +44,12 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 
 from gmnn.data.formats import atomic_output
+from gmnn.registry import Registry
 from gmnn.inference.streaming import WINDOW_FIELDS, Prediction
 
-FORMATS = ("h5", "csv", "npz")
-SUFFIXES = {".h5": "h5", ".hdf5": "h5", ".csv": "csv", ".npz": "npz"}
+# format name -> its PredictionWriter class (``suffixes``: the file suffixes that name it),
+# registered below; a plugin registers its own: WRITERS.register("parquet", MyWriter)
+WRITERS = Registry("prediction format")
 OUTPUT_FORMAT = "gmnn-predictions"
 OUTPUT_VERSION = 1
 CHUNK_CACHE_BYTES = 1 << 20
@@ -57,15 +59,26 @@ PRED_FIELDS = (("pred", np.int16), ("score", np.float32), ("window", np.int64), 
                ("kept", np.int8), ("instance", np.int32))
 
 
+def formats() -> Tuple[str, ...]:
+    """The registered prediction formats: h5, csv, npz, then any a plugin registered."""
+    built_in = [n for n in ("h5", "csv", "npz") if n in WRITERS]
+    return tuple(built_in + sorted(set(WRITERS.names()) - set(built_in)))
+
+
+def suffixes() -> Dict[str, str]:
+    """File suffix -> the format it names (``.h5``/``.hdf5`` -> h5, ``.csv``, ``.npz``, ...)."""
+    return {sfx: name for name in formats() for sfx in getattr(WRITERS.get(name), "suffixes", ())}
+
+
 def resolve_format(path, fmt: Optional[str]) -> str:
-    """The output format: ``fmt`` when given (h5/csv/npz), else from the suffix, else h5."""
+    """The output format: ``fmt`` when given (a registered one), else from the suffix, else h5."""
     if fmt is not None:
         f = str(fmt).lower().lstrip(".")
-        f = "h5" if f == "hdf5" else f
-        if f not in FORMATS:
-            raise ValueError(f"format: expected one of {FORMATS}, got {fmt!r}")
+        f = suffixes().get("." + f, f)  # hdf5 -> h5
+        if f not in WRITERS:
+            raise ValueError(f"format: expected one of {formats()}, got {fmt!r}")
         return f
-    return SUFFIXES.get(Path(path).suffix.lower(), "h5") if path is not None else "h5"
+    return suffixes().get(Path(path).suffix.lower(), "h5") if path is not None else "h5"
 
 
 def _columns(events: np.ndarray, pred: Prediction) -> Dict[str, np.ndarray]:
@@ -236,6 +249,7 @@ class H5PredictionWriter(PredictionWriter):
     datasets, gzip level 1 with shuffle."""
 
     CHUNK = 65536
+    suffixes = (".h5", ".hdf5")
 
     def _open(self):
         import h5py
@@ -301,6 +315,8 @@ class CsvPredictionWriter(PredictionWriter):
     """CSV: a header, then one row per event (columns of the module table; ``prob_<id>``
     columns with probabilities). Readable again by ``read_events`` (extra columns ignored)."""
 
+    suffixes = (".csv",)
+
     def _open(self):
         self._fh = open(self.tmp, "w", encoding="utf-8", newline="")
         names = [n for n, _ in EVENT_FIELDS] + [n for n, _ in PRED_FIELDS]
@@ -328,6 +344,8 @@ class NpzPredictionWriter(PredictionWriter):
     Columns are spooled to raw files in a hidden folder next to the output and assembled
     into the archive at the end, so memory stays bounded; ``np.load`` and ``read_events``
     read it."""
+
+    suffixes = (".npz",)
 
     def _open(self):
         self._spool = self.path.with_name(f".{self.path.name}.{uuid.uuid4().hex[:8]}.parts")
@@ -377,13 +395,14 @@ class NpzPredictionWriter(PredictionWriter):
             shutil.rmtree(self._spool, ignore_errors=True)
 
 
-WRITERS = {"h5": H5PredictionWriter, "csv": CsvPredictionWriter, "npz": NpzPredictionWriter}
+for _name, _cls in (("h5", H5PredictionWriter), ("csv", CsvPredictionWriter), ("npz", NpzPredictionWriter)):
+    WRITERS.register(_name, _cls)
 
 
 def open_writer(path, fmt: Optional[str] = None, **kwargs) -> PredictionWriter:
     """The writer for ``path`` in format ``fmt`` (default from the suffix, else HDF5)."""
-    return WRITERS[resolve_format(path, fmt)](path, **kwargs)
+    return WRITERS.get(resolve_format(path, fmt))(path, **kwargs)
 
 
-__all__ = ["FORMATS", "resolve_format", "open_writer", "PredictionWriter", "H5PredictionWriter",
+__all__ = ["WRITERS", "formats", "suffixes", "resolve_format", "open_writer", "PredictionWriter", "H5PredictionWriter",
            "CsvPredictionWriter", "NpzPredictionWriter", "EVENT_FIELDS", "PRED_FIELDS", "OUTPUT_FORMAT"]

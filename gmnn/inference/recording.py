@@ -20,7 +20,7 @@ import numpy as np
 from gmnn.atomic import missing
 from gmnn.data.events import EVENT_DTYPE
 from gmnn.inference.chunks import DEFAULT_CHUNK, open_recording
-from gmnn.inference.output import SUFFIXES, open_writer, resolve_format
+from gmnn.inference.output import open_writer, resolve_format, suffixes
 from gmnn.inference.streaming import Prediction
 
 PRED_TAG = ".pred"  # default outputs are <stem>.pred.<format>; folder inputs skip such files
@@ -212,10 +212,10 @@ def check_output_suffix(output: Path, fmt: Optional[str]) -> None:
     bytes that ``read_events``, which picks the reader by the suffix, could not read back);
     a known suffix must agree with an explicit ``format=``. An unknown suffix with
     ``format=`` given is the user's choice (``o.data`` as npz)."""
-    named = SUFFIXES.get(output.suffix.lower())
+    named = suffixes().get(output.suffix.lower())
     if named is None and fmt is None:
         raise ValueError(f"output: {str(output)!r} ends in {output.suffix or 'no suffix'!r}; predictions are written as "
-                         f"{', '.join(SUFFIXES)} (the suffix names the format, as read_events reads it), or pass format=")
+                         f"{', '.join(suffixes())} (the suffix names the format, as read_events reads it), or pass format=")
     if named is not None and fmt is not None and named != resolve_format(None, fmt):
         raise ValueError(f"output: {str(output)!r} names the {named} format but format={fmt} was given; "
                          f"end the output in .{resolve_format(None, fmt)} or leave format unset")

@@ -349,10 +349,11 @@ def test_class_agnostic_and_num_classes_check(esd_root, tmp_path):
 
 def test_esd_yaml_instantiates_and_requires_root(esd_root, tmp_path):
     from hydra.utils import instantiate
-    from omegaconf import OmegaConf
     from omegaconf.errors import MissingMandatoryValue
 
-    cfg = OmegaConf.load(REPO / "conf" / "data" / "esd.yaml")
+    from gmnn.training.config import compose
+
+    cfg = compose("train", ["data=esd", "output_dir=x"]).data  # esd.yaml over the data base (DataConfig)
     assert cfg.window_ms == 100 and cfg.n_max == 10000 and cfg.batch_size == 4 and cfg.num_classes == 16
     with pytest.raises(MissingMandatoryValue):
         instantiate(cfg)
@@ -373,12 +374,15 @@ TINY_SPEC = dict(n_train=3, n_test=2, duration_s=0.25, speeds=[0.15], motions=["
 
 def test_synthetic_yaml_generates_windows_and_caches(tmp_path):
     from hydra.utils import instantiate
-    from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(REPO / "conf" / "data" / "synthetic.yaml")
+    from gmnn.training.config import compose
+
+    from gmnn.config.data import SyntheticConfig
+
+    cfg = compose("train", ["data=synthetic", "output_dir=x"]).data  # synthetic.yaml over the data base
     assert cfg.source == "synthetic" and cfg.window_ms == 100 and cfg.batch_size == 4
     cfg.root, cfg.cache_dir, cfg.progress, cfg.cache_workers = str(tmp_path / "syn"), str(tmp_path / "c"), False, 0
-    cfg.synthetic = {**TINY_SPEC, "n_train": 4}
+    cfg.synthetic = SyntheticConfig(**{**TINY_SPEC, "n_train": 4})  # a typed node takes its dataclass
     cfg.val_fraction, cfg.test_known_fraction = 0.25, 0.25
     dm = instantiate(cfg)
     dm.prepare_data()
@@ -396,7 +400,7 @@ def test_synthetic_yaml_generates_windows_and_caches(tmp_path):
     again = instantiate(cfg)
     again.prepare_data()
     assert set(again.cache_status.values()) == {"reused"}
-    cfg.synthetic = {**TINY_SPEC, "n_train": 4, "seed": 1}
+    cfg.synthetic = SyntheticConfig(**{**TINY_SPEC, "n_train": 4, "seed": 1})
     other = instantiate(cfg)
     other.prepare_data()
     assert set(other.cache_status.values()) == {"built"}

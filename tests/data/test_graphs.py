@@ -243,7 +243,7 @@ def test_augment_deterministic_under_seed_and_off_for_eval():
     assert any(not torch.equal(outs[0], o) for o in outs[1:])
     assert build_augment({"enabled": False}) is None and build_augment(None) is None
     assert build_augment({"flip_x_p": 0.3}).config.flip_x_p == 0.3
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match="unknown key"):
         build_augment({"flipx": 0.5})
     with pytest.raises(ValueError, match="flip_x_p"):
         AugmentConfig(flip_x_p=1.5)

@@ -175,7 +175,7 @@ def test_hydra_config_in_process_with_plots(setup, tmp_path, capsys):
     with pytest.raises(ValueError, match="input: required"):
         run(compose("predict", [f"ckpt={ck}"]))
     with pytest.raises(ValueError, match="overwrite: expected true or false"):
-        run(compose("predict", [f"ckpt={ck}", f"input={src}", "overwrite=maybe"]))
+        run({"ckpt": str(ck), "input": str(src), "overwrite": "maybe"})  # composing refuses it already (gmnn.config)
     with pytest.raises(ValueError, match="threads: expected a positive number"):
         run(compose("predict", [f"ckpt={ck}", f"input={src}", "threads=0"]))
     before = torch.get_num_threads()
