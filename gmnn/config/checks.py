@@ -1,8 +1,8 @@
 """What a config value may be: :class:`Spec` (a test and the words for it) and the one
 validator, :func:`check_node`, that holds a composed section against its dataclass.
 
-A dataclass field declares its range once, in its metadata: ``n_max: int =
-setting(10000, POS_INT)``. Hydra has already converted each value to the field's type
+A dataclass field declares its range once, in its metadata: ``batch_size: int =
+setting(4, POS_INT)``. Hydra has already converted each value to the field's type
 when it composed the config; :func:`check_node` adds what a type cannot say (ranges,
 choices, unions such as ``devices``) and refuses a key the dataclass does not declare
 (``++data.nmax=5`` gets past Hydra's struct mode).
