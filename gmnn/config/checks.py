@@ -15,7 +15,7 @@ import math
 import typing
 from typing import Any, Callable, Dict, Mapping, Optional, Tuple, Type
 
-from gmnn.config.errors import ConfigError, unknown_key
+from gmnn.config.errors import ConfigError, nearest, unknown_key
 
 
 class Spec:
@@ -228,9 +228,18 @@ def check_node(node, cls: Type, prefix: str = "") -> None:
 
     declared = {f.name: f for f in dataclasses.fields(cls)}
     hints = hints_of(cls)
+    extra = getattr(cls, "_extra_", None)  # a dataclass open to entries of the user's own that hold this key
     for key in list(node.keys()):
         if prefix == "" and key == "hydra":
             continue
+        if extra is not None and key not in declared:
+            child = node[key]
+            if child is None or (hasattr(child, "keys") and extra in child):
+                continue
+            if nearest(f"{prefix}{key}", [prefix + k for k in declared]) is not None:  # a misspelt one
+                raise ConfigError(unknown_key(f"{prefix}{key}", [prefix + k for k in declared]))
+            raise ConfigError(f"{prefix}{key}: expected a mapping with {extra!r} (an entry of your own) or one of "
+                              f"{', '.join(declared)}, got {_shown(child)}")
         if key not in declared:
             raise ConfigError(unknown_key(f"{prefix}{key}", [f"{prefix}{k}" for k in declared]))
     for name, f in declared.items():

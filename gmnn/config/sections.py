@@ -11,7 +11,7 @@ data module of the user's own (``data={_target_: my.DataModule, ...}``): a data 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional
+from typing import Any, ClassVar, List, Optional
 
 from omegaconf import MISSING
 
@@ -160,12 +160,14 @@ def _last() -> ModelCheckpointConfig:  # the latest epoch, always (Lightning's s
 
 @dataclass
 class CallbacksConfig:
-    """Checkpointing (``best``, ``last``); ``callbacks=early_stopping`` adds early stopping."""
+    """Checkpointing (``best``, ``last``); ``callbacks=early_stopping`` adds early stopping;
+    a key of another name holds a callback of the user's own (``{_target_: ...}``)."""
 
     best: Optional[ModelCheckpointConfig] = setting(factory=_best)
     last: Optional[ModelCheckpointConfig] = setting(factory=_last)
     early_stopping: Optional[EarlyStoppingConfig] = None
-    extra: Dict[str, Any] = setting(factory=dict)  # callbacks of your own: name -> {_target_: ..., ...}
+    # a callback of your own: +callbacks.<name>={_target_: ..., ...} (its class checks its arguments)
+    _extra_: ClassVar[str] = "_target_"
 
 
 @dataclass

@@ -278,16 +278,14 @@ def build_loggers(cfg: DictConfig, out: Path) -> List[Any]:
 
 def build_callbacks(cfg: DictConfig, out: Path, with_logger: bool) -> Dict[str, Any]:
     """The ``callbacks`` section's Lightning callbacks, by name (``best``, ``last``,
-    ``early_stopping`` and those of ``extra``: gmnn.config.sections.CallbacksConfig); a
+    ``early_stopping`` and any of the user's own: gmnn.config.sections.CallbacksConfig); a
     ModelCheckpoint without ``dirpath`` writes into ``<out>/checkpoints``. The learning-rate
     monitor is added when there is a logger (Lightning refuses it without one)."""
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import LearningRateMonitor
 
     callbacks: Dict[str, Any] = {}
-    chosen = dict(cfg.get("callbacks") or {})
-    extra = chosen.pop("extra", None) or {}  # the user's own callbacks, by name
-    for name, ccfg in {**chosen, **extra}.items():
+    for name, ccfg in (cfg.get("callbacks") or {}).items():
         if ccfg is None:
             continue
         extra = {}
