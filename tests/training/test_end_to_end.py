@@ -152,7 +152,7 @@ def test_evaluate_compares_runs_side_by_side(tiny_runs):
     "override, match",
     [
         ("model.mixer=no_such_mixer", "unknown mixer 'no_such_mixer'"),
-        ("data.source=no_such_source", "data.source: expected one of"),
+        ("data.source=no_such_source", r"data\.source: unknown data source .no_such_source.; registered data source names: esd, synthetic"),
     ],
 )
 def test_unregistered_names_fail_before_training(override, match, tmp_path):
