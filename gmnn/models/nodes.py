@@ -7,7 +7,7 @@ it with ONE registry call, ``registry.get(name)(*structural, **fixed, **context,
 * ``structural`` (positional) and ``fixed`` (keywords): what the parent knows and the node
   cannot set (channels, levels, the input width);
 * ``own``: the node's keys, each checked against the entry's signature: an unknown key is
-  a :class:`~gmnn.schema.ConfigError` naming its full path (``model.backbone.mixer.inter_kk``)
+  a :class:`~gmnn.config.ConfigError` naming its full path (``model.backbone.mixer.inter_kk``)
   and the nearest valid key;
 * ``context``: values the parent shares with all its parts (``weights``, ``share_planes``,
   ``norm``, ...), passed to an entry only when its signature names them (or takes
@@ -30,7 +30,7 @@ from collections.abc import Mapping
 from typing import Any, Callable, Dict, Iterator, Optional, Sequence, Tuple
 
 from gmnn.registry import Registry, RegistryError
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 
 _PATH: contextvars.ContextVar = contextvars.ContextVar("gmnn_model_node", default="model")
 

@@ -23,7 +23,7 @@ from gmnn.models.instance_heads import build_instance_head
 from gmnn.models import unet as _unet  # noqa: F401  (registers the backbone unet)
 from gmnn.models.registries import BACKBONES, HEADS, INSTANCE_HEADS
 from gmnn.plain import to_plain
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 
 
 def plain(value: Any, what: str = "model") -> Any:

@@ -12,7 +12,7 @@ on the command line is such an override. Overrides in the flat layout (``widths=
 model, for training, the Python API and (after :func:`gmnn.models.convert.upgrade_stored`)
 checkpoints: ``_target_`` must name a class or builder registered in
 :data:`gmnn.registry.MODELS`. :func:`check_model_config` runs the same build on the meta
-device: every key and value is checked (one-line :class:`~gmnn.schema.ConfigError`) and no
+device: every key and value is checked (one-line :class:`~gmnn.config.ConfigError`) and no
 tensor storage is allocated.
 """
 
@@ -26,7 +26,7 @@ from gmnn.models import nodes
 from gmnn.models.convert import is_flat, to_nodes
 from gmnn.models.segmentation import SegmentationNet
 from gmnn.plain import to_plain
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 
 # each variant's values, as nodes over the signature defaults (the paper's GMNN: docs/models.md)
 VARIANT_NODES: Dict[str, Dict[str, Any]] = {
@@ -186,7 +186,7 @@ def build_model(model_cfg: Any, path: str = "model") -> Any:
 def check_model_config(model_cfg: Any, path: str = "model") -> None:
     """Check a whole model config (every node's keys against its part's signature, every
     value by its part's own checks) by building it on the meta device: no tensor storage,
-    about 0.1 s for GMNN. Raises :class:`gmnn.schema.ConfigError` (one line, the key's full
+    about 0.1 s for GMNN. Raises :class:`gmnn.config.ConfigError` (one line, the key's full
     path, the nearest valid key). A registered model class of one's own (not a gmnn model)
     is not built: its keys are checked against its signature."""
     import torch

@@ -203,7 +203,7 @@ def _target_name(cls) -> str:
 def build_stored(config: Any, registry, what: str, path: PathLike) -> Any:
     """Build the class a stored config names (see :func:`stored_class`)."""
     from gmnn.registry import MODELS
-    from gmnn.schema import ConfigError
+    from gmnn.config.errors import ConfigError
 
     cls, kwargs = stored_class(config, registry, what, path)
     try:
@@ -278,7 +278,7 @@ def check_checkpoint(path: PathLike, expected_variant: Optional[str] = None, plu
     import_plugins(info, plugins)
     cls, kwargs = stored_class(info["model_config"], MODELS, "model", path)
     from gmnn.models import check_model_config
-    from gmnn.schema import ConfigError
+    from gmnn.config.errors import ConfigError
 
     try:  # every key and value of the stored model config, before anything is built or read further
         check_model_config({"_target_": _target_name(cls), **kwargs})

@@ -95,7 +95,7 @@ def check_instance_loss_node(node: Any, where: str = "model.instance_loss",
     loss of the model's instance head, ``model_cfg['instance_head']``)."""
     from gmnn.models.nodes import check_keys, nearest
     from gmnn.models.registries import INSTANCE_HEADS
-    from gmnn.schema import ConfigError
+    from gmnn.config.errors import ConfigError
 
     if not isinstance(node, Mapping):
         raise ConfigError(f"{where}: expected {{weight: 1.0, name: null | <one of {', '.join(INSTANCE_LOSSES.names())}>, "

@@ -147,7 +147,7 @@ def check_loss_node(node: Any, where: str = "model.loss", model_cfg: Optional[Ma
     """ConfigError for a loss node whose name is not registered or whose keys the loss does
     not take (``where``: its full key path); values are checked when it is built."""
     from gmnn.models.nodes import check_keys, nearest
-    from gmnn.schema import ConfigError
+    from gmnn.config.errors import ConfigError
 
     if not isinstance(node, Mapping):
         raise ConfigError(f"{where}: expected a loss node {{name: <one of {', '.join(LOSSES.names())}>, ...}}, got {node!r}")

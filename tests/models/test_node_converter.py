@@ -10,7 +10,7 @@ import torch
 from gmnn.models import SegmentationNet, upgrade_stored
 from gmnn.pretrained import pretrained_path
 from gmnn.registry import MODELS
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 from gmnn.training.checkpoint import build_stored, load_model, read_checkpoint
 
 # written by tests/fixtures/make_legacy_models.py on commit 5f631a7 (the last flat commit)

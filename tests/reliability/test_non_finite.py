@@ -7,7 +7,7 @@ import torch
 from gmnn_inference_stubs import TinySegNet, write_checkpoint
 from gmnn_training_stubs import stub_overrides
 from gmnn.commands.train import train
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 from gmnn.training.config import compose
 from gmnn.training.module import NonFiniteLossError
 from gmnn.training.train import validate_config

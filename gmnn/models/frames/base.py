@@ -18,7 +18,7 @@ from torch import nn
 from gmnn.models.frames.encoders import EventCells, build_encoder, locate_events
 from gmnn.models import nodes
 from gmnn.models.segmentation import EventModel, plain
-from gmnn.schema import ConfigError
+from gmnn.config.errors import ConfigError
 
 
 def gather_event_logits(logits_map: torch.Tensor, ev: EventCells) -> torch.Tensor:
