@@ -79,13 +79,10 @@ def check_command_line(config_name: str, argv=None) -> None:
         except Exception as exc:  # Hydra's, raised while composing: one of ours instead
             raise composition_error(exc, name) from None
         check(cfg, name)
-        if name == "train":  # every node of the model, on the meta device (gmnn.models.nodes)
-            from gmnn.models import check_model_config
-            from gmnn.registry import import_user_modules
-            from gmnn.training import instance_losses  # noqa: F401  (registers the check of model.instance_loss)
+        if name == "train":
+            from gmnn.training.train import check_model_section
 
-            import_user_modules(list(cfg.get("plugins") or []))
-            check_model_config(cfg.model)
+            check_model_section(cfg)
 
 
 def checked_or_exit(config_name: str) -> None:

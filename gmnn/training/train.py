@@ -60,11 +60,25 @@ def check_data_root(data_cfg: DictConfig) -> None:
     check_root(data_cfg.root, ESD_LAYOUT)
 
 
-def validate_config(cfg: DictConfig) -> None:
-    """Raise a clear error for a config that cannot train; cheap (builds no model or data)."""
+def check_model_section(cfg: DictConfig) -> None:
+    """The model's nodes, its losses among them (issue 31), after the plugins are imported: one
+    :class:`~gmnn.config.ConfigError` line; shared by ``train.py``'s command-line check and
+    :func:`validate_config`."""
+    from gmnn.config import ConfigError
     from gmnn.models import check_model_config
     from gmnn.registry import import_user_modules
     from gmnn.training import instance_losses  # noqa: F401  (registers the check of model.instance_loss)
+
+    moved = [k for k in ("loss", "instance_loss") if cfg.get(k) is not None]
+    if moved:  # the losses are the model's nodes
+        raise ConfigError(f"{moved[0]}: the losses are nodes of the model now: write model.{moved[0]}.<key>=... "
+                          f"(e.g. model.loss.name=focal; docs/overview.md)")
+    import_user_modules(list(cfg.get("plugins") or []))
+    check_model_config(cfg.model)  # every node: keys, names, values (gmnn.models, on the meta device)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Raise a clear error for a config that cannot train; cheap (builds no model or data)."""
     from gmnn.training.losses import build_loss
     from gmnn.training.optim import check_optimizer_config, check_scheduler_config
 
@@ -74,8 +88,7 @@ def validate_config(cfg: DictConfig) -> None:
     if missing:
         raise ValueError(f"config: missing required section(s) {missing} (compose from conf/train.yaml)")
     check(cfg, "train")  # keys, types and ranges of the typed sections (gmnn/config/)
-    import_user_modules(list(cfg.get("plugins") or []))
-    check_model_config(cfg.model)  # every node of the model: keys, names, values (gmnn.models, on the meta device)
+    check_model_section(cfg)
     for section in ("model", "data"):
         if "_target_" not in cfg[section]:
             raise ValueError(f"{section}: expected a config with '_target_', got keys {sorted(cfg[section])}")
@@ -89,10 +102,6 @@ def validate_config(cfg: DictConfig) -> None:
     num_classes = num_classes_of(cfg)
     check_optimizer_config(OmegaConf.to_container(cfg.optimizer, resolve=True))
     check_scheduler_config(OmegaConf.to_container(cfg.scheduler, resolve=True) if cfg.get("scheduler") else None)
-    moved = [k for k in ("loss", "instance_loss") if cfg.get(k) is not None]
-    if moved:  # the losses are the model's nodes (issue 31)
-        raise ConfigError(f"{moved[0]}: the losses are nodes of the model now: write model.{moved[0]}.<key>=... "
-                          f"(e.g. model.loss.name=focal; docs/overview.md)")
     try:
         build_loss(OmegaConf.to_container(cfg.model.loss, resolve=True) if cfg.model.get("loss") else None, num_classes)
     except ValueError as exc:  # its own checks name loss.<key>

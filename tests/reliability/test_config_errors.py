@@ -62,8 +62,8 @@ def test_the_task_function_checks_a_composed_config_too(tmp_path):
     """fit(compose(...)) (the Python API) goes through validate_config: the same lines."""
     with pytest.raises(ConfigError, match=r"^data\.nmax: unknown key; did you mean data\.n_max\?$"):
         validate_config(compose("train", ["++data.nmax=5", f"output_dir={tmp_path / 'run'}"]))
-    with pytest.raises(ConfigError, match=r"^model\.ratio: expected a number > 0 and <= 1, got 0$"):
-        validate_config(compose("train", ["model.ratio=0", f"output_dir={tmp_path / 'run'}"]))
+    with pytest.raises(ConfigError, match=r"^model\.backbone\.down: ratio: expected a number in \(0, 1\], got 0$"):
+        validate_config(compose("train", ["++model.ratio=0", f"output_dir={tmp_path / 'run'}"]))
     assert not (tmp_path / "run").exists()
 
 
@@ -133,7 +133,7 @@ def test_train_py_prints_one_line_exits_2_and_leaves_no_folder(tmp_path):
     assert "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []  # no outputs/<day>/<time>/ left behind
     # a misspelt model key (issue 31): trained to the end with the default before; now one line, exit 2
-    r = _train_py(["++model.backbone.mixer.inter_kk=16"], tmp_path)
+    r = _script("train.py", ["++model.backbone.mixer.inter_kk=16"], tmp_path)
     assert r.returncode == 2, r.stderr[-2000:]
     assert r.stderr.strip().splitlines()[-1].startswith(
         "train.py: error: model.backbone.mixer.inter_kk: unknown key of mixer 'ccm'; did you mean 'inter_k'?")

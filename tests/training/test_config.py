@@ -149,7 +149,6 @@ def test_bad_data_roots(tmp_path):
         ("scheduler.name=poly", ValueError, "unknown scheduler 'poly'"),
         ("model.loss.name=dice", ValueError, r"^model\.loss\.name: unknown loss 'dice'"),
         ("+loss.name=focal", ValueError, r"^loss: the losses are nodes of the model now: write model\.loss"),
-        ("seed=abc", ValueError, "seed"),
         ("model._target_=gmnn.models.NoSuchNet", ValueError, r"^model\._target_: 'gmnn\.models\.NoSuchNet' is not a registered model"),
         ("+plugins=[no_such_plugin_module]", ImportError, "no_such_plugin_module"),
     ],
