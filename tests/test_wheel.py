@@ -67,7 +67,7 @@ def test_installed_gmnn_composes_from_any_folder(installed):
     r = _run([str(py), "-m", "gmnn", "train", "--cfg", "job", "model=gmnn", "data=esd", "data.root=/data/ESD"],
              cwd=elsewhere, env=env)
     assert "_target_: gmnn.data.datamodule.EventDataModule" in r.stdout and "root: /data/ESD" in r.stdout
-    assert "levels:" in r.stdout and "optimizer:" in r.stdout
+    assert "_target_: gmnn.models.GMNN" in r.stdout and "optimizer:" in r.stdout  # the packaged model config
     console = tmp / "venv" / "bin" / "gmnn"  # the console script of [project.scripts]
     r = _run([str(console), "evaluate", "--help"], cwd=elsewhere, env=env)
     assert "Configuration groups" in r.stdout
