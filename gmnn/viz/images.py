@@ -40,6 +40,15 @@ def _instances_of(instances, pred, n: int, name: str) -> Optional[np.ndarray]:
     return _labels_of(instances, n, name)
 
 
+def _truth_of(given, from_events, n: int, name: str) -> Optional[np.ndarray]:
+    """``None``: ``from_events()`` (the events' own column, or None); ``False``: none; else ``given``, checked."""
+    if given is None:
+        return from_events()
+    if given is False:
+        return None
+    return _labels_of(given, n, name)
+
+
 def prepare_instances(events, pred=None, instances=None, truth_instances=None, sensor_size=None, t_range_us=None):
     """Predicted and true instance ids per event (None where absent) restricted to
     ``t_range_us``: ``instances`` default to a Prediction's own ids; ``truth_instances=None``
@@ -48,13 +57,11 @@ def prepare_instances(events, pred=None, instances=None, truth_instances=None, s
     ev, _ = _events_and_size(events, sensor_size)
     n = ev.shape[0]
     inst = _instances_of(instances, pred, n, "instances")
-    if truth_instances is None:
+    def events_ids():  # shown beside predicted ids only, and only when some event has one
         has = inst is not None and "instance" in (ev.dtype.names or ()) and n and bool((ev["instance"] > 0).any())
-        truth_instances = ev["instance"].astype(np.int64) if has else None
-    elif truth_instances is False:
-        truth_instances = None
-    else:
-        truth_instances = _labels_of(truth_instances, n, "truth_instances")
+        return ev["instance"].astype(np.int64) if has else None
+
+    truth_instances = _truth_of(truth_instances, events_ids, n, "truth_instances")
     sel = time_selection(ev, t_range_us)
     if sel is not None:
         inst = None if inst is None else inst[sel]
@@ -69,12 +76,8 @@ def prepare(events, pred=None, truth=None, sensor_size=None, t_range_us=None):
     ev, size = _events_and_size(events, sensor_size)
     n = ev.shape[0]
     pred = _labels_of(pred, n, "pred")
-    if truth is None:
-        truth = ev["label"].astype(np.int64) if n and bool((ev["label"] != UNLABELLED).any()) else None
-    elif truth is False:
-        truth = None
-    else:
-        truth = _labels_of(truth, n, "truth")
+    truth = _truth_of(truth, lambda: ev["label"].astype(np.int64) if n and bool((ev["label"] != UNLABELLED).any()) else None,
+                      n, "truth")
     sel = time_selection(ev, t_range_us)
     if sel is not None:
         ev = ev[sel]
