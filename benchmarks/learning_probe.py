@@ -5,6 +5,8 @@ that prints train and validation figures every few steps.
     python benchmarks/learning_probe.py --steps 180 data=synthetic           # the 16-class task
     python benchmarks/learning_probe.py --steps 150 --lr 1e-2 data=synthetic data.subsample=uniform
     python benchmarks/learning_probe.py --steps 500 data=synthetic object_loss.weight=1   # + the per-object term
+    python benchmarks/learning_probe.py --steps 150 --memorise 4 data=synthetic           # can it fit 16 windows?
+    python benchmarks/learning_probe.py --steps 400 --zero-stem-xy data=synthetic         # no absolute x, y input
 
 Positional arguments are Hydra overrides of conf/train.yaml, so the model, the data and
 the loss are exactly those of ``python train.py ...``. The optimiser is AdamW with a
@@ -14,7 +16,12 @@ training loss since the last line and, in eval mode: overall accuracy (OA), mIoU
 classes present, object-vs-background accuracy and object identity accuracy (of the
 object events predicted as an object, the share given their own class), on the training
 windows (augmented, as served) and on the validation windows. Used for the choice of the
-default task in docs/training.md. Run one probe at a time: two torch processes on two
+default task in docs/training.md. ``--memorise N`` trains on the first N training batches
+only, unaugmented, and scores those (a model that cannot fit them cannot learn the task;
+one that fits them fast but not the whole split lacks the general rule, not capacity).
+``--zero-stem-xy`` zeroes the absolute x, y columns of the stem's input (the positions still
+build the kNN maps and the offsets): whether the network leans on where an object is rather
+than on its shape. Run one probe at a time: two torch processes on two
 cores are several times slower each.
 """
 
@@ -89,8 +96,18 @@ def main(argv=None) -> None:
     ap.add_argument("--tensor-backward", action="store_true",
                     help="the gather-sum backward on its chunked tensor path (main before gmnn.ops.gather_sum_grad): "
                          "checks that the kernel leaves learning unchanged")
+    ap.add_argument("--memorise", type=int, default=None, metavar="N",
+                    help="train on the first N training batches only (unaugmented) and score those")
+    ap.add_argument("--zero-stem-xy", action="store_true",
+                    help="zero the absolute x, y inputs of the stem (kNN and offsets still use the positions)")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
     args = ap.parse_args(argv)
+    if args.memorise is not None:
+        if args.memorise < 1:
+            ap.error(f"--memorise: expected a number of batches >= 1, got {args.memorise}")
+        args.overrides = ["data.augment.enabled=false", *args.overrides]
+    if args.zero_stem_xy:
+        _zero_stem_xy()
     if args.tensor_backward:
         from gmnn.ops import GatherSum
 
@@ -112,7 +129,10 @@ def main(argv=None) -> None:
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / 20))
     train_loader, val_loader = dm.train_dataloader(), dm.val_dataloader()
-    print(f"{cfg.model._target_} on {len(dm.dataset('train'))} train / {len(dm.dataset('val'))} val windows, "
+    if args.memorise is not None:  # the same N batches for training and for the "train" scores
+        train_loader = [b for _, b in zip(range(args.memorise), train_loader)]
+    n_train = len(dm.dataset('train')) if args.memorise is None else sum(int(b.num_graphs) for b in train_loader)
+    print(f"{cfg.model._target_} on {n_train} train / {len(dm.dataset('val'))} val windows, "
           f"{num_classes} classes, lr {args.lr:g}; overrides: {' '.join(args.overrides) or '-'}")
     print(f"{'step':>5} {'s':>6} {'loss':>6} | {'train OA':>8} {'mIoU':>6} {'obj/bg':>6} {'ident':>6} | "
           f"{'val OA':>6} {'mIoU':>6} {'obj/bg':>6} {'ident':>6}")
@@ -143,6 +163,21 @@ def main(argv=None) -> None:
                     print(f"  train {_per_class(tr[4])}\n  val   {_per_class(va[4])}", flush=True)
             if step >= args.steps:
                 break
+
+
+def _zero_stem_xy() -> None:
+    """Make every segmentor's input features (x, y, t[, ...]) carry 0 in place of x and y."""
+    from gmnn.models.segmentation import SegmentationNet
+
+    features = SegmentationNet.features
+
+    def without_xy(self, data):
+        feat, pos, batch = features(self, data)
+        feat = feat.clone()
+        feat[:, :2] = 0
+        return feat, pos, batch
+
+    SegmentationNet.features = without_xy
 
 
 def _per_class(iou) -> str:
