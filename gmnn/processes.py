@@ -14,11 +14,17 @@ operation, so no thread pool is copied): each worker then starts with torch, tor
 and gmnn's data modules loaded instead of importing them itself. On the loaded 2-core
 machine a loader's 2 workers took 22-34 s to their first batch without it, 8-16 s for the
 first loader with it and 0.25-0.44 s for every later one (docs/benchmarks.md, "Data and inference").
+
+:func:`imap` runs gmnn's pools on a ``concurrent.futures`` executor, not a
+``multiprocessing.Pool``: a Pool replaces a worker that dies while it starts (an unguarded
+script re-run in it that fails, for one) with another that dies the same way, forever, and
+its caller waits forever; the executor raises :class:`WorkerDied` instead.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+from typing import Callable, Iterable, Iterator
 
 START_METHOD = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 
@@ -35,4 +41,37 @@ def pool_context():
     return ctx
 
 
-__all__ = ["pool_context", "START_METHOD", "PRELOAD"]
+class WorkerDied(RuntimeError):
+    """A worker process of :func:`imap` stopped before it returned its task's result."""
+
+
+def imap(fn: Callable, items: Iterable, workers: int, ordered: bool = True, what: str = "worker pool") -> Iterator:
+    """``fn(item)`` for each of ``items`` in up to ``workers`` processes of :func:`pool_context`,
+    yielded in the order of ``items`` (``ordered``) or as they finish. An exception ``fn``
+    raises comes back as itself; a worker that dies (killed, or failing while it starts)
+    raises :class:`WorkerDied` naming ``what``, and the other tasks are cancelled."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    items = list(items)
+    pool = ProcessPoolExecutor(max_workers=max(1, min(int(workers), len(items))), mp_context=pool_context())
+    try:
+        futures = [pool.submit(fn, item) for item in items]
+        try:
+            if ordered:
+                for f in futures:
+                    yield f.result()
+            else:
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        yield f.result()
+        except BrokenProcessPool as exc:
+            raise WorkerDied(f"{what}: a worker process stopped before it finished its task ({exc}); "
+                             "its own error, printed above, says why") from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+__all__ = ["pool_context", "imap", "WorkerDied", "START_METHOD", "PRELOAD"]

@@ -216,12 +216,11 @@ def build_payload(
     parts = []
     with EventProgress(len(jobs), desc, "seq", progress) as bar:  # events/s of the sequences read
         if workers and workers > 0 and len(jobs) > 1:
-            from gmnn.processes import pool_context  # never fork: torch threads may run here (gmnn/processes.py)
+            from gmnn import processes  # never fork: torch threads may run here (gmnn/processes.py)
 
-            with pool_context().Pool(min(int(workers), len(jobs))) as pool:
-                for part in pool.imap(_load_and_window, jobs):
-                    parts.append(part)
-                    bar.step(1, part["num_events_stream"])
+            for part in processes.imap(_load_and_window, jobs, int(workers), what=f"{desc}: loading sequences"):
+                parts.append(part)
+                bar.step(1, part["num_events_stream"])
         else:
             for job in jobs:
                 parts.append(_load_and_window(job))

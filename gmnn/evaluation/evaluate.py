@@ -25,6 +25,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 import torch
 
 from gmnn.evaluation.panoptic_eval import SplitPanoptic, model_outputs
+from gmnn.training.checkpoint import run_dir_of
 from gmnn.metrics import BOUNDARY_CLOSE_PX, BOUNDARY_PX, SegmentationMetrics, scalar_metrics
 
 log = logging.getLogger(__name__)
@@ -291,11 +292,6 @@ def count_parameters(model) -> int:
 
 
 # -- checkpoints and files ------------------------------------------------------------------
-def run_dir_of(ckpt: Path) -> Path:
-    """The training run's folder of a checkpoint (``<run>/checkpoints/x.ckpt`` -> ``<run>``)."""
-    return ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
-
-
 def resolve_checkpoints(spec: Union[str, Path, Sequence[Union[str, Path]]]) -> List[Path]:
     """Checkpoint files from a path, a list of paths, or a folder (a run or a multirun
     sweep: in each ``checkpoints/`` folder found, its ``best*.ckpt`` else ``last.ckpt``);
@@ -359,11 +355,13 @@ def build_datamodule(data_cfg: Mapping[str, Any], data_root: Optional[str] = Non
     if stored_in is not None:
         import gmnn.data.datamodule  # noqa: F401  (registers the built-in data module in DATA_MODULES)
         from gmnn.registry import DATA_MODULES
-        from gmnn.training.checkpoint import build_stored, stored_class
+        from gmnn.training.checkpoint import build_stored, stored_class, stored_data_paths
 
         cfg = dict(data_cfg)
         if data_root is not None:
-            cfg["root"] = str(data_root)
+            cfg["root"] = str(data_root)  # the user's: read against the current folder, as typed
+        # stored folders are read where training read them, wherever this runs (gmnn/data/paths.py)
+        cfg = stored_data_paths(cfg, stored_in, keep=("root",) if data_root is not None else ())
         stored_class(cfg, DATA_MODULES, "data", stored_in)  # refused before the root is even looked at
         check_data_root(OmegaConf.create(cfg))
         dm = build_stored(cfg, DATA_MODULES, "data", stored_in)

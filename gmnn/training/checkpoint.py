@@ -17,6 +17,7 @@ caller names them (``plugins=``); otherwise the error says which module it needs
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import sys
@@ -26,6 +27,8 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import torch
 
 from gmnn.atomic import missing
+
+log = logging.getLogger(__name__)
 
 PathLike = Union[str, os.PathLike]
 
@@ -239,6 +242,46 @@ def check_stored_data_config(info: Mapping[str, Any]) -> None:
     stored_class(dc, DATA_MODULES, "data", path)
 
 
+def run_dir_of(ckpt: PathLike) -> Path:
+    """The training run's folder of a checkpoint (``<run>/checkpoints/x.ckpt`` -> ``<run>``)."""
+    ckpt = Path(ckpt)
+    return ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
+
+
+def training_folder(ckpt: PathLike) -> Optional[Path]:
+    """The folder the training of ``ckpt`` ran in, as its run folder recorded it (Hydra's
+    ``.hydra/hydra.yaml``, ``hydra.runtime.cwd``); None when it recorded none."""
+    import yaml
+
+    try:
+        rec = yaml.safe_load((run_dir_of(ckpt) / ".hydra" / "hydra.yaml").read_text())
+        cwd = rec["hydra"]["runtime"]["cwd"]
+    except (OSError, ValueError, TypeError, KeyError, yaml.YAMLError):
+        return None
+    return Path(cwd) if isinstance(cwd, str) and Path(cwd).is_absolute() else None
+
+
+def stored_data_paths(data_cfg: Mapping[str, Any], ckpt: PathLike, keep: Sequence[str] = ()) -> Dict[str, Any]:
+    """``data_cfg`` (a checkpoint's stored data config) with its relative folders (``root``,
+    ``cache_dir``; not those in ``keep``, which the user gave) read where its training read them.
+    Training stores them absolute (:func:`gmnn.data.paths.absolute_paths`); a checkpoint
+    written before that is read against the folder its run recorded (:func:`training_folder`),
+    else against the current folder, with a warning naming the checkpoint."""
+    from gmnn.data.paths import PATH_KEYS, absolute_paths, relative_paths
+
+    keys = [k for k in PATH_KEYS if k not in keep]
+    rel = relative_paths(data_cfg, keys)
+    if not rel:
+        return dict(data_cfg)
+    base = training_folder(ckpt)
+    if base is None:
+        base = Path.cwd()
+        log.warning("checkpoint %s stores relative data folders (%s) and its run recorded no training folder: "
+                    "read against the current folder %s (pass data_root=... to choose the root)", ckpt,
+                    ", ".join(f"{k}={v!r}" for k, v in rel.items()), base)
+    return absolute_paths(data_cfg, base, keys)
+
+
 def checkpoint_plugins(info: Mapping[str, Any]) -> List[str]:
     """The plugin modules a checkpoint lists (the run's ``plugins`` and the model config's)."""
     model_cfg = info.get("model_config") or {}
@@ -336,4 +379,5 @@ def load_model(
 
 
 __all__ = ["read_checkpoint", "checkpoint_info", "check_variant", "check_checkpoint", "load_model", "build_stored", "stored_class",
-           "checkpoint_plugins", "import_plugins", "non_finite_tensor", "check_stored_data_config"]
+           "checkpoint_plugins", "import_plugins", "non_finite_tensor", "check_stored_data_config",
+           "run_dir_of", "training_folder", "stored_data_paths"]

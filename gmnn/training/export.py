@@ -28,6 +28,26 @@ MAX_BYTES = 8_000_000  # the packaged file stays small enough for git without LF
 KEPT_KEYS = ("epoch", "global_step", "pytorch-lightning_version", "hyper_parameters")
 
 
+def portable_paths(data_cfg: Any, base: Optional[Path] = None) -> Any:
+    """A data config whose absolute folders (``root``, ``cache_dir``) under ``base`` (default:
+    the current folder) are made relative to it again: training stores them absolute
+    (:mod:`gmnn.data.paths`), but the packaged model travels, and a relative folder is read
+    against the folder the command runs in (docs/training.md, "Checkpoints")."""
+    import os
+
+    from gmnn.data.paths import PATH_KEYS
+
+    if not isinstance(data_cfg, dict):
+        return data_cfg
+    base = (base or Path.cwd()).absolute()
+    out = dict(data_cfg)
+    for k in PATH_KEYS:
+        v = out.get(k)
+        if isinstance(v, str) and Path(v).is_absolute() and Path(v).is_relative_to(base):
+            out[k] = os.path.relpath(v, base)
+    return out
+
+
 def export_checkpoint(src, dst=None, *, max_bytes: Optional[int] = MAX_BYTES, note: Optional[Dict[str, Any]] = None) -> Path:
     """Write ``src``'s model in fp16 to ``dst`` (default: the packaged path); returns ``dst``.
 
@@ -45,8 +65,11 @@ def export_checkpoint(src, dst=None, *, max_bytes: Optional[int] = MAX_BYTES, no
     meta.setdefault("model_config", info["model_config"])
     meta.setdefault("num_classes", info["num_classes"])
     meta.setdefault("data_config", info["data_config"])
+    meta["data_config"] = portable_paths(meta["data_config"])
     meta["export"] = {"source": src.name, "dtype": "float16", **dict(note or {})}
     out = {k: ckpt[k] for k in KEPT_KEYS if k in ckpt}
+    if isinstance(out.get("hyper_parameters"), dict) and "data" in out["hyper_parameters"]:
+        out["hyper_parameters"] = {**out["hyper_parameters"], "data": portable_paths(out["hyper_parameters"]["data"])}
     out.update(state_dict=state, gmnn=meta)
     buf = io.BytesIO()  # serialised once: measured against the limit, then written
     torch.save(out, buf)
@@ -57,4 +80,4 @@ def export_checkpoint(src, dst=None, *, max_bytes: Optional[int] = MAX_BYTES, no
     return dst
 
 
-__all__ = ["export_checkpoint", "MAX_BYTES"]
+__all__ = ["export_checkpoint", "portable_paths", "MAX_BYTES"]

@@ -319,6 +319,15 @@ def build_callbacks(cfg: DictConfig, out: Path, with_logger: bool) -> Dict[str, 
     return callbacks
 
 
+def _stored_data(data: Any) -> Any:
+    """The data config every checkpoint stores: its relative folders made absolute against the
+    folder training runs in, so that a later command rebuilds the data from the same folders
+    wherever it runs (:mod:`gmnn.data.paths`)."""
+    from gmnn.data.paths import absolute_paths
+
+    return absolute_paths(data, Path.cwd()) if isinstance(data, dict) else data
+
+
 def build_module(cfg: DictConfig):
     from gmnn.training.module import SegmentationModule
 
@@ -334,7 +343,7 @@ def build_module(cfg: DictConfig):
         object_loss=c("object_loss"),
         metrics=c("metrics"),
         variant=model_variant(cfg),
-        data=c("data"),
+        data=_stored_data(c("data")),
         plugins=list(cfg.get("plugins") or []),
     )
 

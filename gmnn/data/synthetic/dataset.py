@@ -186,24 +186,106 @@ def _is_cached(root: Path, spec: SyntheticDatasetSpec) -> bool:
     return len(files) == spec.n_train + spec.n_test and all(f and (root / f).is_file() for f in files)
 
 
+LOCK_FILE = ".synthetic.lock"
+_POLL_S = 0.5  # how often a waiting process tries the lock again
+
+
+class LockError(RuntimeError):
+    """Waiting for the dataset's lock would never end: the process holding it started this one."""
+
+
+def _holder(fh) -> Dict[str, Any]:
+    """What the lock file says about the process holding it ({} while none has written it)."""
+    try:
+        fh.seek(0)
+        rec = json.loads(fh.read() or "{}")
+    except ValueError:  # half written: read again at the next try
+        return {}
+    return rec if isinstance(rec, dict) else {}
+
+
+def _ancestors() -> List[int]:
+    """Process ids above this one (/proc's chain of parents; elsewhere the parent only)."""
+    out, pid = [], os.getpid()
+    for _ in range(64):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            pid = int(stat.rsplit(")", 1)[1].split()[1])  # field 4, after the command in parentheses
+        except (OSError, ValueError, IndexError):
+            return out or [os.getppid()]
+        if pid <= 0:
+            return out
+        out.append(pid)
+        if pid == 1:  # init (or a container's first process) has no parent here
+            return out
+    return out
+
+
+def _check_not_own_parent(lock: Path, holder: Dict[str, Any]) -> None:
+    """Refuse to wait for a lock held by a process above this one when this one is a worker
+    process (multiprocessing's): the holder waits for its workers (a generator's worker that
+    re-runs the generating script, for one), so the wait would never end. A plain subprocess
+    of the holder may wait: the holder need not wait for it."""
+    import multiprocessing
+    import socket
+
+    starting = getattr(multiprocessing.current_process(), "_inheriting", False)  # importing the parent's script
+    if multiprocessing.parent_process() is None and not starting:
+        return
+    pid = holder.get("pid")
+    if not isinstance(pid, int) or holder.get("host") != socket.gethostname() or pid not in _ancestors():
+        return
+    raise LockError(
+        f"{lock}: held by process {pid} ({holder.get('command', '?')}), which started this process ({os.getpid()}) "
+        "and waits for it, so waiting would never end"
+        + ("; this worker is importing the parent's script, whose entry must be guarded with "
+           "`if __name__ == \"__main__\":` (gmnn/processes.py)" if starting else ""))
+
+
 @contextlib.contextmanager
 def _locked(root: Path, wait: bool = True):
     """Serialise generators of one root across processes (POSIX advisory lock; no-op elsewhere).
-    Yields whether the lock is held (``wait=False``: False at once when another holds it)."""
+    Yields whether the lock is held (``wait=False``: False at once when another holds it).
+
+    The holder writes its pid, host and command into the lock file; a process waiting for it
+    logs who it waits for, and one started by the holder raises :class:`LockError` naming the
+    file and the holder instead of waiting forever."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows
         yield True
         return
-    with open(root / ".synthetic.lock", "a+") as fh:
+    import socket
+    import sys
+
+    lock = root / LOCK_FILE
+    with open(lock, "a+") as fh:
+        logged = False
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if not wait:
+                    yield False
+                    return
+                holder = _holder(fh)
+                _check_not_own_parent(lock, holder)
+                if holder and not logged:
+                    log.info("synthetic dataset: waiting for %s, held by process %s on %s (%s)", lock,
+                             holder.get("pid"), holder.get("host"), holder.get("command"))
+                    logged = True
+                time.sleep(_POLL_S)
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-        except BlockingIOError:
-            yield False
-            return
-        try:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                 "command": " ".join(sys.argv)[:200]}))
+            fh.flush()
             yield True
         finally:
+            with contextlib.suppress(OSError):
+                fh.truncate(0)  # an unheld lock names nobody
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
@@ -236,12 +318,17 @@ def _run_jobs(jobs, out_root: Path, spec, progress: bool, num_workers: int) -> L
                 done.append(_generate_one(a))
                 bar.step(1, done[-1]["n_events"])
         else:
-            from gmnn.processes import pool_context  # never fork: torch threads may run here (gmnn/processes.py)
+            from gmnn import processes  # never fork: torch threads may run here (gmnn/processes.py)
 
-            with pool_context().Pool(min(num_workers, len(args))) as pool:
-                for rec in pool.imap_unordered(_generate_one, args):
+            try:
+                for rec in processes.imap(_generate_one, args, num_workers, ordered=False,
+                                          what=f"synthetic dataset {out_root.parent}"):
                     done.append(rec)
                     bar.step(1, rec["n_events"])
+            except processes.WorkerDied as exc:  # this process holds the lock: say so, it is the likely cause
+                raise processes.WorkerDied(f"{exc}; this process ({os.getpid()}) holds {out_root.parent / LOCK_FILE} "
+                                           "meanwhile: a worker that re-runs an unguarded script stops on it "
+                                           "(guard the script's entry with `if __name__ == \"__main__\":`)") from None
     return sorted(done, key=lambda r: (r["part"], r["index"]))
 
 
