@@ -6,7 +6,8 @@ keeps its training's data config, and a later command (``evaluate.py ckpt=...`` 
 wherever that command ran, so a checkpoint evaluated from elsewhere generated a second
 synthetic dataset (or found no ESD) in that folder. So training stores these folders made
 absolute against the folder it ran in (:func:`absolute_paths`), and a checkpoint written
-before that is read against the folder its run recorded (docs/training.md, "Checkpoints").
+before that is read against the folder its run recorded (docs/training.md, "Data folders in
+a checkpoint").
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ def portable_paths(data_cfg: Any, base: Optional[Path] = None) -> Any:
     """A data config whose absolute folders (``root``, ``cache_dir``) under ``base`` (default:
     the current folder) are made relative to it again: training stores them absolute
     (:mod:`gmnn.data.paths`), but the packaged model travels, and a relative folder is read
-    against the folder the command runs in (docs/training.md, "Checkpoints")."""
+    against the folder the command runs in (docs/training.md, "Data folders in a checkpoint")."""
     import os
 
     from gmnn.data.paths import PATH_KEYS
