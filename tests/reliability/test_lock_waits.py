@@ -70,6 +70,7 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # 75-140 s: forkserver workers importing torch; the fast test above covers the refusal
 @pytest.mark.timeout(400)
 def test_an_unguarded_script_generating_with_workers_fails_instead_of_hanging(tmp_path):
     # the case of evaluating a checkpoint from another folder: its relative root named a folder
