@@ -31,6 +31,13 @@ SPLITS = ("train", "val", "test_known")
 
 
 @torch.inference_mode()
+def event_features(model, batch) -> torch.Tensor:
+    """[N, C] backbone features of a batch's events (the input of the per-event head), in eval mode."""
+    feat, pos, b = model.features(batch)
+    return model._backbone(feat, pos, b)
+
+
+@torch.inference_mode()
 def pooled(model, ds, max_windows=None):
     """(features [K, C], classes [K]) of the object instances of ``ds``: mean backbone feature per object."""
     from torch_geometric.data import Batch
@@ -41,8 +48,7 @@ def pooled(model, ds, max_windows=None):
     n = len(ds) if max_windows is None else min(len(ds), max_windows)
     for i in range(n):
         b = Batch.from_data_list([ds[i]])
-        feat, pos, batch = model.features(b)
-        x = model._backbone(feat, pos, batch)
+        x = event_features(model, b)
         has, idx, cls = object_index(b.y, b.instance, b.batch)
         if not bool(has.any()):
             continue
