@@ -2,7 +2,7 @@
 ground-truth object (issue 28, docs/training.md).
 
     python benchmarks/feature_probe.py random pretrained outputs/<run>/checkpoints/best-*.ckpt
-    python benchmarks/feature_probe.py pretrained --max-windows 128 data=synthetic model.mixer_args.inter_k=16
+    python benchmarks/feature_probe.py pretrained --max-windows 128 data=synthetic ++model.backbone.mixer.inter_k=16
 
 Each model (``random``: the config's model as initialised; ``pretrained``: the same warm-started
 from the packaged object-vs-background GMNN, as ``init_from=pretrained``; else a checkpoint)

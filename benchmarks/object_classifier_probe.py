@@ -2,8 +2,8 @@
 
     python benchmarks/object_classifier_probe.py                         # x, y, t per event
     python benchmarks/object_classifier_probe.py --polarity              # + polarity
-    python benchmarks/object_classifier_probe.py --backbone pretrained   # + the GMNN backbone's 32 features per event
-    python benchmarks/object_classifier_probe.py --backbone outputs/<run>/checkpoints/best-006.ckpt model.mixer_args.inter_k=16
+    python benchmarks/object_classifier_probe.py --backbone outputs/<run>/checkpoints/best-010.ckpt  # + its 32 backbone features per event
+    python benchmarks/object_classifier_probe.py --backbone pretrained ++model.backbone.mixer.inter_k=16
 
 Every ground-truth object of the train / val / test_known windows of ``data=synthetic``
 (a pair window, instance id > 0, its events those with a class >= 1, the class their majority
