@@ -2,7 +2,7 @@
 ground-truth object (issue 28, docs/training.md).
 
     python benchmarks/feature_probe.py random pretrained outputs/<run>/checkpoints/best-*.ckpt
-    python benchmarks/feature_probe.py pretrained --max-windows 128 data=synthetic model.mixer_args.inter_k=16
+    python benchmarks/feature_probe.py pretrained --max-windows 128 data=synthetic ++model.backbone.mixer.inter_k=16
 
 Each model (``random``: the config's model as initialised; ``pretrained``: the same warm-started
 from the packaged object-vs-background GMNN, as ``init_from=pretrained``; else a checkpoint)
@@ -31,6 +31,13 @@ SPLITS = ("train", "val", "test_known")
 
 
 @torch.inference_mode()
+def event_features(model, batch) -> torch.Tensor:
+    """[N, C] backbone features of a batch's events (the input of the per-event head), in eval mode."""
+    feat, pos, b = model.features(batch)
+    return model._backbone(feat, pos, b)
+
+
+@torch.inference_mode()
 def pooled(model, ds, max_windows=None):
     """(features [K, C], classes [K]) of the object instances of ``ds``: mean backbone feature per object."""
     from torch_geometric.data import Batch
@@ -41,8 +48,7 @@ def pooled(model, ds, max_windows=None):
     n = len(ds) if max_windows is None else min(len(ds), max_windows)
     for i in range(n):
         b = Batch.from_data_list([ds[i]])
-        feat, pos, batch = model.features(b)
-        x = model._backbone(feat, pos, batch)
+        x = event_features(model, b)
         has, idx, cls = object_index(b.y, b.instance, b.batch)
         if not bool(has.any()):
             continue
