@@ -12,8 +12,9 @@ a checkpoint").
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import Any, Dict, Mapping, Sequence
+from typing import Any, Dict, Mapping, Optional, Sequence
 
 PATH_KEYS = ("root", "cache_dir")  # the data config's folders; null keeps its default ($GMNN_DATA, $GMNN_CACHE)
 
@@ -35,4 +36,19 @@ def absolute_paths(data_cfg: Mapping[str, Any], base, keys: Sequence[str] = PATH
     return {**data_cfg, **{k: str(base / v) for k, v in relative_paths(data_cfg, keys).items()}}
 
 
-__all__ = ["PATH_KEYS", "relative_paths", "absolute_paths"]
+def portable_paths(data_cfg: Any, base: Optional[Path] = None, keys: Sequence[str] = PATH_KEYS) -> Any:
+    """The inverse for a model that travels (the packaged export): a copy of ``data_cfg`` whose
+    absolute folders among ``keys`` under ``base`` (default: the current folder) are made
+    relative to it again, read against the folder a later command runs in."""
+    if not isinstance(data_cfg, dict):
+        return data_cfg
+    base = Path(base or Path.cwd()).absolute()
+    out = dict(data_cfg)
+    for k in keys:
+        v = out.get(k)
+        if isinstance(v, str) and Path(v).is_absolute() and Path(v).is_relative_to(base):
+            out[k] = os.path.relpath(v, base)
+    return out
+
+
+__all__ = ["PATH_KEYS", "relative_paths", "absolute_paths", "portable_paths"]

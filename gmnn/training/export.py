@@ -19,6 +19,7 @@ from typing import Any, Dict, Optional
 import torch
 
 from gmnn.atomic import write_bytes_atomic
+from gmnn.data.paths import portable_paths
 from gmnn.pretrained import pretrained_path
 from gmnn.training.checkpoint import checkpoint_info, load_model, read_checkpoint
 
@@ -26,26 +27,6 @@ log = logging.getLogger(__name__)
 
 MAX_BYTES = 8_000_000  # the packaged file stays small enough for git without LFS
 KEPT_KEYS = ("epoch", "global_step", "pytorch-lightning_version", "hyper_parameters")
-
-
-def portable_paths(data_cfg: Any, base: Optional[Path] = None) -> Any:
-    """A data config whose absolute folders (``root``, ``cache_dir``) under ``base`` (default:
-    the current folder) are made relative to it again: training stores them absolute
-    (:mod:`gmnn.data.paths`), but the packaged model travels, and a relative folder is read
-    against the folder the command runs in (docs/training.md, "Data folders in a checkpoint")."""
-    import os
-
-    from gmnn.data.paths import PATH_KEYS
-
-    if not isinstance(data_cfg, dict):
-        return data_cfg
-    base = (base or Path.cwd()).absolute()
-    out = dict(data_cfg)
-    for k in PATH_KEYS:
-        v = out.get(k)
-        if isinstance(v, str) and Path(v).is_absolute() and Path(v).is_relative_to(base):
-            out[k] = os.path.relpath(v, base)
-    return out
 
 
 def export_checkpoint(src, dst=None, *, max_bytes: Optional[int] = MAX_BYTES, note: Optional[Dict[str, Any]] = None) -> Path:
@@ -80,4 +61,4 @@ def export_checkpoint(src, dst=None, *, max_bytes: Optional[int] = MAX_BYTES, no
     return dst
 
 
-__all__ = ["export_checkpoint", "portable_paths", "MAX_BYTES"]
+__all__ = ["export_checkpoint", "MAX_BYTES"]

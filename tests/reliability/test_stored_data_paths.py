@@ -72,7 +72,7 @@ def test_without_a_recorded_training_folder_the_current_one_is_used_and_said(tmp
 
 
 def test_export_makes_folders_under_the_current_one_relative_again(tmp_path):
-    from gmnn.training.export import portable_paths
+    from gmnn.data.paths import portable_paths
 
     cfg = {"root": str(tmp_path / "data" / "synthetic"), "cache_dir": "/elsewhere/cache", "window_ms": 100}
     assert portable_paths(cfg, tmp_path) == {**cfg, "root": "data/synthetic"}
