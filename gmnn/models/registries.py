@@ -8,6 +8,7 @@
 * ``DOWN``, ``UP``    transitions down and up of the U-Net
 * ``FRAME_ENCODERS``  event-to-frame encoders of the frame baselines (gmnn.models.frames)
 * ``INSTANCE_HEADS``  class-agnostic instance heads (gmnn.models.instance_heads)
+* ``OBJECT_HEADS``    object-level classifiers of event groups (gmnn.models.object_heads)
 
 Importing :mod:`gmnn.models` fills them. The operators' backends (``KNN``, ``SAMPLERS``,
 ``INVERSE``) are :mod:`gmnn.ops`'s. A config chooses an entry by its registered name
@@ -26,7 +27,10 @@ DOWN = Registry("transition_down")
 UP = Registry("transition_up")
 FRAME_ENCODERS = Registry("frame_encoder")
 INSTANCE_HEADS = Registry("instance_head")
+OBJECT_HEADS = Registry("object_head")
 
-ALL = {r.kind: r for r in (BACKBONES, HEADS, MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS, INSTANCE_HEADS)}
+ALL = {r.kind: r for r in (BACKBONES, HEADS, MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS, INSTANCE_HEADS,
+                                   OBJECT_HEADS)}
 
-__all__ = ["BACKBONES", "HEADS", "MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "INSTANCE_HEADS", "ALL"]
+__all__ = ["BACKBONES", "HEADS", "MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "INSTANCE_HEADS", "OBJECT_HEADS",
+           "ALL"]

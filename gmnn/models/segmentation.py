@@ -20,8 +20,9 @@ from gmnn import ops
 from gmnn.models import eval_groups, nodes
 from gmnn.models import heads as _heads  # noqa: F401  (registers the head linear)
 from gmnn.models.instance_heads import build_instance_head
+from gmnn.models.object_heads import build_object_head
 from gmnn.models import unet as _unet  # noqa: F401  (registers the backbone unet)
-from gmnn.models.registries import BACKBONES, HEADS, INSTANCE_HEADS
+from gmnn.models.registries import BACKBONES, HEADS, INSTANCE_HEADS, OBJECT_HEADS
 from gmnn.plain import to_plain
 from gmnn.config.errors import ConfigError
 
@@ -116,6 +117,9 @@ class SegmentationNet(EventModel):
     * ``head``: a ``HEADS`` node (``linear``), given the backbone's width, ``num_classes``
       and the backbone's first norm;
     * ``instance_head``: an ``INSTANCE_HEADS`` node or null (none: the models before issue 29);
+    * ``object_head``: an ``OBJECT_HEADS`` node or null (none: the models before issue 28's head),
+      given ``num_classes``: in eval mode it classifies each instance group as a whole and gives
+      its class to the group's events (gmnn.models.object_heads);
     * ``loss``, ``instance_loss``: the training's nodes (gmnn.training.losses /
       instance_losses: built and checked there, kept here so that the config and the
       checkpoint hold the whole segmentor).
@@ -132,15 +136,17 @@ class SegmentationNet(EventModel):
     # gmnn.ops.amp); None: float32, the default. No config key: measured in docs/benchmarks.md
     # (issue 30) with benchmarks/switch_ab.py.
     autocast = None
-    NODES = {"backbone": BACKBONES, "head": HEADS, "instance_head": INSTANCE_HEADS}  # (nodes.skeleton)
+    NODES = {"backbone": BACKBONES, "head": HEADS, "instance_head": INSTANCE_HEADS,
+             "object_head": OBJECT_HEADS}  # (nodes.skeleton)
 
     def __init__(self, name: str = "segmentation_net", num_classes: int = 16, in_channels: int = 0,
                  backbone: Any = "unet", head: Any = "linear", instance_head: Any = None, loss: Any = None,
-                 instance_loss: Any = None, plugins: Optional[list] = None):
+                 instance_loss: Any = None, plugins: Optional[list] = None, object_head: Any = None):
         super().__init__()
         cfg = {k: plain(v, nodes.here(k)) for k, v in dict(
             name=name, num_classes=num_classes, in_channels=in_channels, backbone=backbone, head=head,
-            instance_head=instance_head, loss=loss, instance_loss=instance_loss, plugins=plugins).items()}
+            instance_head=instance_head, loss=loss, instance_loss=instance_loss, plugins=plugins,
+            object_head=object_head).items()}
         self.config: Dict[str, Any] = cfg
         check_plugins_imported(cfg["plugins"])  # older configs: now the config's top-level list
         if isinstance(cfg["num_classes"], bool) or not isinstance(cfg["num_classes"], int) or cfg["num_classes"] < 1:
@@ -154,6 +160,7 @@ class SegmentationNet(EventModel):
         self.head = nodes.build(HEADS, "head", cfg["head"], width, self.num_classes, context={"norm": norm})
         # registered as a child only when configured, so head-free state dicts load unchanged
         self.instance_head = build_instance_head(cfg["instance_head"], width, norm)
+        self.object_head = build_object_head(cfg["object_head"], self.num_classes)
 
     # -- input -------------------------------------------------------------------
     def features(self, data) -> tuple:
@@ -188,6 +195,15 @@ class SegmentationNet(EventModel):
         return self._run(data, self.instance_head is not None)
 
     def _run(self, data, instances: bool) -> tuple:
+        if self.object_head is None or self.training:
+            return self._run_events(data, instances)
+        # eval: the object head's class for each group, which the instance head's output makes
+        logits, raw = self._run_events(data, self.instance_head is not None)
+        ids = self.instances(data, logits.argmax(dim=1), raw)
+        _, pos, batch = self.features(data)
+        return self.object_head.fuse(logits, pos, ids, batch), (raw if instances else None)
+
+    def _run_events(self, data, instances: bool) -> tuple:
         feat, pos, batch = self.features(data)
 
         def outputs(a: int, b: int) -> tuple:

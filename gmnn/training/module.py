@@ -30,7 +30,7 @@ from gmnn.metrics import BOUNDARY_CLOSE_PX, SegmentationMetrics, scalar_metrics
 from gmnn.plain import to_plain
 from gmnn.training.instance_losses import build_instance_loss
 from gmnn.training.losses import build_loss
-from gmnn.training.object_losses import build_object_loss
+from gmnn.training.object_losses import build_object_loss, object_head_loss
 from gmnn.training.optim import build_optimizer, build_scheduler, check_optimizer_config, check_scheduler_config
 
 CHECKPOINT_FORMAT = 1
@@ -203,6 +203,12 @@ class SegmentationModule(pl.LightningModule):
             self.log(f"{stage}/instance_loss", inst, on_step=False, on_epoch=True, batch_size=n_graphs,
                      sync_dist=stage != "train")
             loss = loss + inst
+        head = getattr(self.model, "object_head", None)
+        if head is not None:
+            obj = object_head_loss(head, batch)
+            self.log(f"{stage}/object_head_loss", obj, on_step=False, on_epoch=True, batch_size=n_graphs,
+                     sync_dist=stage != "train")
+            loss = loss + obj
         if self.object_criterion is not None:
             obj = self.object_criterion(logits, batch)
             self.log(f"{stage}/object_loss", obj, on_step=False, on_epoch=True, batch_size=n_graphs,

@@ -10,6 +10,10 @@ are pushed towards one answer together. Each is ``fn(logits, target, instance, b
 frequent label >= 1 among its events (background, void and crowd events take no part).
 The training module adds ``object_loss.weight`` times it to the semantic loss; weight 0
 (the default) builds nothing.
+
+:func:`object_head_loss` trains a model's object head (``model.object_head``,
+gmnn.models.object_heads) on the same ground-truth objects: its cross-entropy per object,
+times the head's ``weight``.
 """
 
 from __future__ import annotations
@@ -20,17 +24,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from gmnn.models.object_heads import group_index
 from gmnn.training.registries import OBJECT_LOSSES
 
 
 def object_index(target: Tensor, instance: Tensor, batch: Tensor) -> tuple:
     """(mask of the events that belong to an object, index 0..K-1 of their object, the class of
     each of the K objects: the most frequent label >= 1 among its events)."""
-    has = (instance > 0) & (target > 0)
-    span = int(instance.max()) + 1 if instance.numel() else 1
-    key = batch[has].long() * span + instance[has].long()
-    _, idx = torch.unique(key, return_inverse=True)
-    k = int(idx.max()) + 1 if idx.numel() else 0
+    has, idx, k = group_index(instance, batch, target > 0)
     votes = torch.zeros(k, int(target.max()) + 1 if target.numel() else 1, device=target.device)
     votes.index_put_((idx, target[has].long()), torch.ones_like(idx, dtype=votes.dtype), accumulate=True)
     return has, idx, votes.argmax(dim=1)
@@ -49,6 +50,27 @@ def mean_logits(logits: Tensor, target: Tensor, instance: Tensor, batch: Tensor,
     pooled = z.new_zeros(k, z.shape[1]).index_add_(0, idx, z)
     pooled = pooled / torch.bincount(idx, minlength=k).clamp(min=1).to(z)[:, None]
     return F.cross_entropy(pooled, cls, label_smoothing=float(label_smoothing))
+
+
+def object_head_loss(head, data) -> Tensor:
+    """The object head's cross-entropy over the batch's ground-truth objects of at least
+    ``head.min_events`` events (their class: :func:`object_index`), times ``head.weight``
+    (0, still a tensor of the head's graph, when the batch holds no such object)."""
+    instance = getattr(data, "instance", None)
+    if instance is None:
+        raise ValueError("model.object_head: the batch has no 'instance' ids (data.instance) to train it on; "
+                         "the data must carry ground-truth instances")
+    batch = data.batch if getattr(data, "batch", None) is not None else torch.zeros_like(instance)
+    has, idx, cls = object_index(data.y, instance, batch)
+    keep = torch.bincount(idx, minlength=cls.numel()) >= head.min_events
+    if not bool(keep.any()):
+        return sum(p.sum() for p in head.parameters()) * 0.0
+    new = torch.cumsum(keep.long(), 0) - 1  # the kept objects renumbered 0..K'-1
+    sel = keep[idx]
+    has = has.clone()
+    has[has.clone()] = sel
+    logits = head.classify(data.pos, has, new[idx[sel]], int(keep.sum()))
+    return head.weight * F.cross_entropy(logits.float(), cls[keep] - 1)
 
 
 class ObjectLoss(torch.nn.Module):
@@ -82,4 +104,4 @@ def build_object_loss(cfg: Optional[Mapping[str, Any]]) -> Optional[ObjectLoss]:
     return ObjectLoss(**cfg)
 
 
-__all__ = ["mean_logits", "ObjectLoss", "build_object_loss", "object_index", "OBJECT_LOSSES"]
+__all__ = ["mean_logits", "object_head_loss", "ObjectLoss", "build_object_loss", "object_index", "OBJECT_LOSSES"]
