@@ -11,6 +11,13 @@ or the pixel components of its object events without one), and, as an upper boun
 a vote could give, the ground-truth instances (the oracle grouping); last the all-background
 reference (every event background). A vote that helps with
 the model's own groups is what an inference-time majority vote would gain.
+
+A model with an object head (``model.object_head``, gmnn.models.object_heads) is scored
+on its per-event head alone (``argmax``, the votes over it) and fused: ``object_model``,
+what the model outputs (the object head's class on the instance head's groups);
+``object_truth``, the object head on the ground-truth instances (the per-event head still
+deciding object against background); ``object_oracle``, the object head's class for the
+true instances' events and background for the rest (the object head alone).
 """
 
 from __future__ import annotations
@@ -45,11 +52,23 @@ def score_split(model, ds, num_classes: int, max_windows=None):
     from gmnn.evaluation.panoptic_eval import instance_ids, model_outputs
     from gmnn.metrics import SegmentationMetrics
 
-    ms = {k: SegmentationMetrics(num_classes, sync_on_compute=False) for k in ("argmax", "vote_model", "vote_truth", "all_background")}
+    head = getattr(model, "object_head", None)
+    keys = ["argmax", "vote_model", "vote_truth", "all_background"]
+    keys += ["object_model", "object_truth", "object_oracle"] if head is not None else []
+    ms = {k: SegmentationMetrics(num_classes, sync_on_compute=False) for k in keys}
     n = len(ds) if max_windows is None else min(len(ds), max_windows)
     for i in range(n):
         b = Batch.from_data_list([ds[i]])
-        logits, raw = model_outputs(model, b)
+        if head is not None:
+            fused, _ = model_outputs(model, b)
+            ms["object_model"].update(fused.argmax(1), b.y, b.batch)
+            logits, raw = model._run_events(b, model.instance_head is not None)  # the per-event head alone
+            ms["object_truth"].update(head.fuse(logits, b.pos, b.instance, b.batch).argmax(1), b.y, b.batch)
+            truth_obj = torch.where(b.y > 0, torch.full_like(logits[:, 0], -1e4), torch.full_like(logits[:, 0], 1e4))
+            oracle = head.fuse(torch.cat([truth_obj[:, None], logits[:, 1:] * 0], 1), b.pos, b.instance * (b.y > 0), b.batch)
+            ms["object_oracle"].update(oracle.argmax(1), b.y, b.batch)
+        else:
+            logits, raw = model_outputs(model, b)
         prob, pred = logits.softmax(1), logits.argmax(1)
         ms["argmax"].update(pred, b.y, b.batch)
         ms["vote_model"].update(vote(prob, pred, instance_ids(model, b, pred, raw), b.batch), b.y, b.batch)

@@ -32,7 +32,7 @@ def test_info_cli_json():
     out = subprocess.run([sys.executable, "-m", "gmnn", "info", "--json"], capture_output=True, text=True, check=True)
     data = json.loads(out.stdout)
     assert set(data["backends"]) == {"knn", "sampler", "inverse", "backbone", "head", "mixer", "scoring", "inter_set", "transition_down",
-                                     "transition_up", "frame_encoder", "instance_head", "optimizer", "scheduler", "loss",
+                                     "transition_up", "frame_encoder", "instance_head", "object_head", "optimizer", "scheduler", "loss",
                                      "instance_loss", "object_loss"}
 
 

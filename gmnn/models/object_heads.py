@@ -62,11 +62,15 @@ class PointNetObjectHead(nn.Module):
             objects lie on a table seen from above: any in-plane angle and side is theirs).
         aspect: W / H of the sensor (``pos`` holds x / W, y / H); DAVIS346's by default.
         weight: the weight of its cross-entropy in the training loss.
+        train_on_predicted: train also on the groups that the model makes of its own predictions
+            (the instance head's, as at inference), each labelled with its events' majority class,
+            besides the ground-truth objects (gmnn.training.object_losses.object_head_loss).
     """
 
     def __init__(self, num_classes: int, width: int = 64, pooled: int = 128, hidden: int = 128,
                  dropout: float = 0.2, points: int = 256, max_points: int = 1024, min_events: int = 20,
-                 augment: bool = True, aspect: float = DAVIS346_ASPECT, weight: float = 1.0):
+                 augment: bool = True, aspect: float = DAVIS346_ASPECT, weight: float = 1.0,
+                 train_on_predicted: bool = True):
         super().__init__()
         check_channels("num_classes", num_classes, 2)
         for key, value in (("width", width), ("pooled", pooled), ("hidden", hidden), ("points", points),
@@ -81,6 +85,7 @@ class PointNetObjectHead(nn.Module):
         self.num_classes = int(num_classes)
         self.points, self.max_points, self.min_events = int(points), int(max_points), int(min_events)
         self.augment, self.aspect, self.weight = bool(augment), float(aspect), float(weight)
+        self.train_on_predicted = bool(train_on_predicted)
         self.point = nn.Sequential(*_layer(3, width), *_layer(width, width), *_layer(width, pooled))
         self.classifier = nn.Sequential(*_layer(2 * pooled, hidden), nn.Dropout(float(dropout)),
                                         nn.Linear(hidden, self.num_classes - 1))

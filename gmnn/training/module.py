@@ -205,7 +205,9 @@ class SegmentationModule(pl.LightningModule):
             loss = loss + inst
         head = getattr(self.model, "object_head", None)
         if head is not None:
-            obj = object_head_loss(head, batch)
+            # also on the model's own groups of its predictions: what the head classifies at inference
+            predicted = self.model.instances(batch, logits.detach().argmax(dim=1), raw) if head.train_on_predicted else None
+            obj = object_head_loss(head, batch, predicted)
             self.log(f"{stage}/object_head_loss", obj, on_step=False, on_epoch=True, batch_size=n_graphs,
                      sync_dist=stage != "train")
             loss = loss + obj

@@ -28,13 +28,19 @@ from gmnn.models.object_heads import group_index
 from gmnn.training.registries import OBJECT_LOSSES
 
 
-def object_index(target: Tensor, instance: Tensor, batch: Tensor) -> tuple:
-    """(mask of the events that belong to an object, index 0..K-1 of their object, the class of
-    each of the K objects: the most frequent label >= 1 among its events)."""
-    has, idx, k = group_index(instance, batch, target > 0)
+def group_classes(ids: Tensor, target: Tensor, batch: Tensor, mask: Tensor) -> tuple:
+    """(event mask, group index 0..K-1 per masked event, the K groups' majority label among
+    their masked events) of the groups (graph, id > 0) of the events on ``mask``."""
+    has, idx, k = group_index(ids, batch, mask)
     votes = torch.zeros(k, int(target.max()) + 1 if target.numel() else 1, device=target.device)
     votes.index_put_((idx, target[has].long()), torch.ones_like(idx, dtype=votes.dtype), accumulate=True)
     return has, idx, votes.argmax(dim=1)
+
+
+def object_index(target: Tensor, instance: Tensor, batch: Tensor) -> tuple:
+    """(mask of the events that belong to an object, index 0..K-1 of their object, the class of
+    each of the K objects: the most frequent label >= 1 among its events)."""
+    return group_classes(instance, target, batch, target > 0)
 
 
 @OBJECT_LOSSES.register("mean_logits")
@@ -52,25 +58,38 @@ def mean_logits(logits: Tensor, target: Tensor, instance: Tensor, batch: Tensor,
     return F.cross_entropy(pooled, cls, label_smoothing=float(label_smoothing))
 
 
-def object_head_loss(head, data) -> Tensor:
-    """The object head's cross-entropy over the batch's ground-truth objects of at least
-    ``head.min_events`` events (their class: :func:`object_index`), times ``head.weight``
-    (0, still a tensor of the head's graph, when the batch holds no such object)."""
+def _kept(head, pos: Tensor, has: Tensor, idx: Tensor, cls: Tensor) -> tuple:
+    """(logits, classes) of the groups of at least ``head.min_events`` events whose class is an object."""
+    keep = (torch.bincount(idx, minlength=cls.numel()) >= head.min_events) & (cls > 0)
+    if not bool(keep.any()):
+        return None, None
+    new = torch.cumsum(keep.long(), 0) - 1  # the kept groups renumbered 0..K'-1
+    sel = keep[idx]
+    has = has.clone()
+    has[has.clone()] = sel
+    return head.classify(pos, has, new[idx[sel]], int(keep.sum())), cls[keep]
+
+
+def object_head_loss(head, data, predicted: Optional[Tensor] = None) -> Tensor:
+    """The object head's cross-entropy, times ``head.weight``, over the batch's ground-truth
+    objects (their class: :func:`object_index`) and, given ``predicted`` (instance ids [N] of the
+    model's own grouping of its predictions, what the head classifies at inference), over those
+    groups too, each labelled with the majority label of its events (void left out; groups
+    mostly of background take no part). Groups under ``head.min_events`` events take no part;
+    0 (still a tensor of the head's graph) when none is left."""
     instance = getattr(data, "instance", None)
     if instance is None:
         raise ValueError("model.object_head: the batch has no 'instance' ids (data.instance) to train it on; "
                          "the data must carry ground-truth instances")
     batch = data.batch if getattr(data, "batch", None) is not None else torch.zeros_like(instance)
-    has, idx, cls = object_index(data.y, instance, batch)
-    keep = torch.bincount(idx, minlength=cls.numel()) >= head.min_events
-    if not bool(keep.any()):
+    sets = [_kept(head, data.pos, *object_index(data.y, instance, batch))]
+    if predicted is not None:
+        sets.append(_kept(head, data.pos, *group_classes(predicted, data.y, batch, data.y >= 0)))
+    sets = [s for s in sets if s[0] is not None]
+    if not sets:
         return sum(p.sum() for p in head.parameters()) * 0.0
-    new = torch.cumsum(keep.long(), 0) - 1  # the kept objects renumbered 0..K'-1
-    sel = keep[idx]
-    has = has.clone()
-    has[has.clone()] = sel
-    logits = head.classify(data.pos, has, new[idx[sel]], int(keep.sum()))
-    return head.weight * F.cross_entropy(logits.float(), cls[keep] - 1)
+    logits, cls = torch.cat([s[0] for s in sets]).float(), torch.cat([s[1] for s in sets])
+    return head.weight * F.cross_entropy(logits, cls - 1)
 
 
 class ObjectLoss(torch.nn.Module):
@@ -104,4 +123,4 @@ def build_object_loss(cfg: Optional[Mapping[str, Any]]) -> Optional[ObjectLoss]:
     return ObjectLoss(**cfg)
 
 
-__all__ = ["mean_logits", "object_head_loss", "ObjectLoss", "build_object_loss", "object_index", "OBJECT_LOSSES"]
+__all__ = ["mean_logits", "object_head_loss", "group_classes", "ObjectLoss", "build_object_loss", "object_index", "OBJECT_LOSSES"]
