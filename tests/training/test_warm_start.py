@@ -64,3 +64,22 @@ def test_pretrained_name_warm_starts_its_own_variant_only():
 def test_the_16_class_recipe_warm_starts_and_the_default_does_not():
     assert compose("train", ["data=synthetic"]).init_from == "pretrained"
     assert compose("train", []).init_from is None
+
+
+def test_the_16_class_recipe_brings_the_object_head_to_point_models_only():
+    from omegaconf import OmegaConf
+
+    def model(over):
+        return OmegaConf.to_container(compose("train", over).model, resolve=True)
+
+    assert model(["data=synthetic"])["object_head"] == {"name": "pointnet"}
+    assert model(["data=synthetic", "model=pointmixer"])["object_head"] == {"name": "pointnet"}
+    assert model(["data=synthetic", "object_head=null"])["object_head"] is None
+    assert model([])["object_head"] is None  # object vs background: none
+    assert "object_head" not in model(["data=synthetic", "model=evsegnet"])  # frame models have none
+    from gmnn.training.warm_start import warm_start_for
+
+    # a GMNN with an object head still takes the packaged weights; the object head starts fresh
+    out = warm_start_for(GMNN(num_classes=16, object_head={"name": "pointnet"}), "pretrained", "gmnn")
+    assert out is not None and any(k.startswith("object_head.") for k in out["skipped"])
+    assert not any(k.startswith("object_head.") for k in out["loaded"])

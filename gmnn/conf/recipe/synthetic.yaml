@@ -1,9 +1,12 @@
 # @package _global_
 # What `data=synthetic` (the 16 classes) brings on top of train.yaml (docs/training.md,
 # "Learning the 16 classes"): a warm start from the packaged object-vs-background GMNN (all but
-# the head's output layer; other variants and sizes train from scratch) and 6 epochs of 96 steps.
-# Like experiment=paper's, these keys outrank the trainer group (trainer=fast keeps 6 epochs of
-# its 3 batches): set trainer.max_epochs= on the command line for another count.
+# the head's output layer; other variants and sizes train from scratch), the object head
+# (issue 28: each instance group classified as a whole; point models only) and 6 epochs of 96
+# steps. Like experiment=paper's, these keys outrank the trainer group (trainer=fast keeps 6
+# epochs of its 3 batches): set trainer.max_epochs= on the command line for another count.
 init_from: pretrained
+object_head:
+  name: pointnet
 trainer:
   max_epochs: 6
