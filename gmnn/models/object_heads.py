@@ -27,7 +27,7 @@ from typing import Optional
 import torch
 from torch import nn
 
-from gmnn.models.layers import check_channels
+from gmnn.models.layers import check_channels, make_norm
 from gmnn.models.registries import OBJECT_HEADS
 
 # DAVIS346 (346 x 260), the sensor of ESD and of the synthetic data: pos holds x / W and y / H
@@ -44,7 +44,8 @@ def group_index(ids: torch.Tensor, batch: torch.Tensor, mask: Optional[torch.Ten
 
 
 def _layer(a: int, b: int) -> list:
-    return [nn.Linear(a, b), nn.BatchNorm1d(b), nn.ReLU()]
+    # the node batch norm: a training batch may hold a single group
+    return [nn.Linear(a, b), make_norm("batch", b), nn.ReLU()]
 
 
 @OBJECT_HEADS.register("pointnet")

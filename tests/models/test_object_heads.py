@@ -169,3 +169,11 @@ def test_loss_on_predicted_groups_takes_their_majority_and_skips_background_ones
     background = torch.where(batch.y == 0, torch.ones_like(batch.y), torch.zeros_like(batch.y))
     assert float(object_head_loss(head, no_instances, background).detach()) == 0.0  # a group of background: none
     assert float(object_head_loss(head, no_instances, batch.instance).detach()) > 0  # the true objects, predicted
+
+
+def test_one_object_in_a_training_batch():
+    head = PointNetObjectHead(3).train()
+    one = Data(pos=torch.rand(50, 3), y=torch.ones(50, dtype=torch.long), instance=torch.ones(50, dtype=torch.long))
+    loss = object_head_loss(head, Batch.from_data_list([one]))
+    loss.backward()
+    assert torch.isfinite(loss) and float(loss.detach()) > 0
