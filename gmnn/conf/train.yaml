@@ -49,8 +49,9 @@ object_loss:
 # the object head of the point models (model.object_head, gmnn/models/object_heads.py, issue 28):
 # each instance group classified as a whole by a PointNet over its normalised positions, its
 # class given to its events. null: none (the object-vs-background default); data=synthetic's
-# recipe sets {name: pointnet}. Frame models (evsegnet, ess) have none and ignore it.
-object_head: null
+# recipe sets {name: pointnet}; ++point_object_head.width=128 changes a key. Frame models
+# (evsegnet, ess) have none and ignore it. conf/model/gmnn.yaml reads it as model.object_head.
+point_object_head: null
 hydra:
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${run_id:}   # run_id: random per process (same-second runs)

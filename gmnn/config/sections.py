@@ -196,7 +196,7 @@ class TrainConfig:
     object_loss: ObjectLossConfig = setting(factory=ObjectLossConfig)
     # the point models' model.object_head node (conf/model/gmnn.yaml reads it; frame models have
     # none): null, or {name: pointnet, ...} (gmnn.models.object_heads; data=synthetic's recipe)
-    object_head: Any = None
+    point_object_head: Any = None
     metrics: MetricsConfig = setting(factory=MetricsConfig)
     report: ReportConfig = setting(factory=ReportConfig)
     logger: LoggersConfig = setting(factory=LoggersConfig)

@@ -74,7 +74,7 @@ def test_the_16_class_recipe_brings_the_object_head_to_point_models_only():
 
     assert model(["data=synthetic"])["object_head"] == {"name": "pointnet"}
     assert model(["data=synthetic", "model=pointmixer"])["object_head"] == {"name": "pointnet"}
-    assert model(["data=synthetic", "object_head=null"])["object_head"] is None
+    assert model(["data=synthetic", "point_object_head=null"])["object_head"] is None
     assert model([])["object_head"] is None  # object vs background: none
     assert "object_head" not in model(["data=synthetic", "model=evsegnet"])  # frame models have none
     from gmnn.training.warm_start import warm_start_for

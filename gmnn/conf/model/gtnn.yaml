@@ -8,4 +8,4 @@
 _target_: gmnn.models.GTNN
 num_classes: ${oc.select:data.num_classes,16}
 in_channels: ${oc.select:data.in_channels,0}
-object_head: ${oc.select:object_head,null}   # the top-level object_head (conf/train.yaml; data=synthetic's recipe turns it on)
+object_head: ${oc.select:point_object_head,null}   # conf/train.yaml's point_object_head (data=synthetic's recipe turns it on)

@@ -6,7 +6,7 @@
 # steps. Like experiment=paper's, these keys outrank the trainer group (trainer=fast keeps 6
 # epochs of its 3 batches): set trainer.max_epochs= on the command line for another count.
 init_from: pretrained
-object_head:
+point_object_head:
   name: pointnet
 trainer:
   max_epochs: 6
