@@ -1,5 +1,6 @@
 """benchmarks/tree_ab.py: two source trees lock-stepped; the settings it applies and the inputs it refuses."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -39,6 +40,7 @@ def test_trees_without_gmnn_are_refused(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("GMNN_DATA"), reason="needs the generated default data ($GMNN_DATA)")
 def test_one_tree_against_itself_pairs_every_call():
     # two workers on this tree, one training batch and the validation batches, one round after the warm-up
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "tree_ab.py"), str(ROOT), str(ROOT), "--rounds", "1",
