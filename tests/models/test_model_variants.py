@@ -131,6 +131,8 @@ def test_a_variant_is_its_node_table():
     for name, table in VARIANT_NODES.items():
         assert _defaults_written_twice(table.get("backbone", "unet"), MODEL_REGISTRIES["backbone"], "backbone") == []
         yaml = OmegaConf.to_container(OmegaConf.load(CONF / "model" / f"{name}.yaml"))
+        # object_head reads the top-level point_object_head (the recipe's), never a value of its own
+        assert yaml.pop("object_head") == "${oc.select:point_object_head,null}"
         assert set(yaml) - {"_target_", "num_classes", "in_channels", "name", "backbone", "head", "instance_head"} == set()
         if name != "segmentation_net":
             assert yaml["_target_"] == f"gmnn.models.{CLASSES[name].__name__}" and set(yaml) == {
