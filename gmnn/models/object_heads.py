@@ -27,6 +27,7 @@ from typing import Optional
 import torch
 from torch import nn
 
+from gmnn.models import nodes
 from gmnn.models.layers import check_channels, make_norm
 from gmnn.models.registries import OBJECT_HEADS
 
@@ -175,8 +176,6 @@ def build_object_head(cfg, num_classes: int):
     """The head of a model's ``object_head`` node ``{name, **arguments}``; None for null."""
     if cfg is None:
         return None
-    from gmnn.models import nodes
-
     return nodes.build(OBJECT_HEADS, "object_head", cfg, num_classes)
 
 

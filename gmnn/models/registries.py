@@ -30,7 +30,7 @@ INSTANCE_HEADS = Registry("instance_head")
 OBJECT_HEADS = Registry("object_head")
 
 ALL = {r.kind: r for r in (BACKBONES, HEADS, MIXERS, SCORING, INTER_SETS, DOWN, UP, FRAME_ENCODERS, INSTANCE_HEADS,
-                                   OBJECT_HEADS)}
+                           OBJECT_HEADS)}
 
 __all__ = ["BACKBONES", "HEADS", "MIXERS", "SCORING", "INTER_SETS", "DOWN", "UP", "FRAME_ENCODERS", "INSTANCE_HEADS", "OBJECT_HEADS",
            "ALL"]
