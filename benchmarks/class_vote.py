@@ -34,12 +34,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def vote(prob: torch.Tensor, pred: torch.Tensor, groups: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
     """``pred`` with every object event (pred > 0, group id > 0) given the argmax over classes >= 1
     of its group's summed probabilities; a group is the pair (graph, id)."""
-    obj = (pred > 0) & (groups > 0)
-    if not bool(obj.any()):
+    from gmnn.models.object_heads import group_index
+
+    obj, idx, k = group_index(groups, batch, pred > 0)
+    if k == 0:
         return pred.clone()
-    key = batch[obj].long() * (int(groups.max()) + 1) + groups[obj].long()
-    _, idx = torch.unique(key, return_inverse=True)
-    sums = prob.new_zeros(int(idx.max()) + 1, prob.shape[1]).index_add_(0, idx, prob[obj])
+    sums = prob.new_zeros(k, prob.shape[1]).index_add_(0, idx, prob[obj])
     out = pred.clone()
     out[obj] = sums[:, 1:].argmax(1)[idx] + 1
     return out
@@ -62,7 +62,7 @@ def score_split(model, ds, num_classes: int, max_windows=None):
         if head is not None:
             fused, _ = model_outputs(model, b)
             ms["object_model"].update(fused.argmax(1), b.y, b.batch)
-            logits, raw = model._run_events(b, model.instance_head is not None)  # the per-event head alone
+            logits, raw = model.event_outputs(b)  # the per-event head alone
             ms["object_truth"].update(head.fuse(logits, b.pos, b.instance, b.batch).argmax(1), b.y, b.batch)
             truth_obj = torch.where(b.y > 0, torch.full_like(logits[:, 0], -1e4), torch.full_like(logits[:, 0], 1e4))
             oracle = head.fuse(torch.cat([truth_obj[:, None], logits[:, 1:] * 0], 1), b.pos, b.instance * (b.y > 0), b.batch)

@@ -194,18 +194,21 @@ class SegmentationNet(EventModel):
         """(logits, instance head output [N, d] or None) from one backbone pass."""
         return self._run(data, self.instance_head is not None)
 
+    def event_outputs(self, data) -> tuple:
+        """(the per-event head's logits, instance head output or None) without the object head's
+        fusion: what ``forward_outputs`` gives in training mode, in either mode."""
+        return self._run_events(*self.features(data), self.instance_head is not None)
+
     def _run(self, data, instances: bool) -> tuple:
+        feat, pos, batch = self.features(data)
         if self.object_head is None or self.training:
-            return self._run_events(data, instances)
+            return self._run_events(feat, pos, batch, instances)
         # eval: the object head's class for each group, which the instance head's output makes
-        logits, raw = self._run_events(data, self.instance_head is not None)
+        logits, raw = self._run_events(feat, pos, batch, self.instance_head is not None)
         ids = self.instances(data, logits.argmax(dim=1), raw)
-        _, pos, batch = self.features(data)
         return self.object_head.fuse(logits, pos, ids, batch), (raw if instances else None)
 
-    def _run_events(self, data, instances: bool) -> tuple:
-        feat, pos, batch = self.features(data)
-
+    def _run_events(self, feat, pos, batch, instances: bool) -> tuple:
         def outputs(a: int, b: int) -> tuple:
             x = self._backbone(feat[a:b], pos[a:b], batch[a:b] - batch[a])
             return self.head(x), (self.instance_head(x) if instances else None)

@@ -64,10 +64,10 @@ def _kept(head, pos: Tensor, has: Tensor, idx: Tensor, cls: Tensor) -> tuple:
     if not bool(keep.any()):
         return None, None
     new = torch.cumsum(keep.long(), 0) - 1  # the kept groups renumbered 0..K'-1
-    sel = keep[idx]
-    has = has.clone()
-    has[has.clone()] = sel
-    return head.classify(pos, has, new[idx[sel]], int(keep.sum())), cls[keep]
+    sel = keep[idx]  # per event of the groups: its group is kept
+    kept = torch.zeros_like(has)
+    kept[has] = sel
+    return head.classify(pos, kept, new[idx[sel]], int(keep.sum())), cls[keep]
 
 
 def object_head_loss(head, data, predicted: Optional[Tensor] = None) -> Tensor:
